@@ -1,0 +1,136 @@
+#pragma once
+// The engine: one thread that polls the source, orders measurements by
+// capture time, runs the pipeline, records, and hands every output to the
+// observers (the service's publication slots). Nothing else mutates pipeline
+// state: gRPC threads talk to it through thread-safe calls that queue work.
+//
+//   source --> OrderedQueue --> Pipeline --> observers (publication)
+//                   |               |
+//                   +--> recording <+
+//
+// Thread-safe unless noted.
+
+#include <atomic>
+#include <deque>
+#include <memory>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "absl/synchronization/mutex.h"
+#include "absl/synchronization/notification.h"
+#include "server/common/clock.h"
+#include "server/config/config.h"
+#include "server/engine/ordered_queue.h"
+#include "server/engine/pipeline.h"
+#include "server/engine/source.h"
+#include "server/recording/recording.h"
+
+namespace tether {
+
+// Receives the engine's outputs on the engine thread; must return quickly
+// (copy into a slot, never block on a client).
+class EngineObserver {
+ public:
+  virtual ~EngineObserver() = default;
+  virtual void OnTarget(const TargetEstimate& estimate) = 0;
+  virtual void OnTrackChanges(const std::vector<TrackEstimate>& changes) = 0;
+  // Called about every 10 ms of engine time (heartbeats, rate limits).
+  virtual void OnTick(absl::Time now) {}
+};
+
+struct SensorStatusSnapshot {
+  std::string id;
+  SensorCounters counters;
+  double rate_hz = 0.0;
+};
+
+struct EngineStatus {
+  std::string source;
+  absl::Time start_time;
+  std::vector<SensorStatusSnapshot> sensors;
+  uint64_t estimates = 0;
+  uint64_t fusion_rejections = 0;
+  uint64_t late_measurements = 0;
+  uint64_t odometry_samples = 0;
+  bool finished = false;
+};
+
+struct EngineOptions {
+  std::string record_path;  // "" = no recording
+  std::string config_yaml;  // written into the recording's header
+  // Source time per wall-clock second; 0 = as fast as possible.
+  double speed = 1.0;
+  // The source's clock is the wall clock (a live simulator started "now"):
+  // its events are due at their own timestamps, not relative to Start().
+  bool source_is_wall_clock = false;
+};
+
+class Engine {
+ public:
+  static absl::StatusOr<std::unique_ptr<Engine>> Create(const config::TetherConfig& config,
+                                                        std::unique_ptr<SourceInterface> source,
+                                                        EngineOptions options,
+                                                        ClockInterface* clock = RealClock::Get());
+  ~Engine();
+
+  // Before Start(). Not owned.
+  void AddObserver(EngineObserver* observer);
+  void Start();
+  // Stops the thread and flushes the recording. Idempotent.
+  void Stop();
+  // Blocks until the source has ended and everything was dispatched.
+  void WaitUntilFinished();
+  bool finished() const { return finished_.HasBeenNotified(); }
+
+  // Queued for the engine thread; applied in order with measurements.
+  void SetTarget(const std::string& operator_name);
+  void PushOdometry(const Odometry& odometry);
+
+  std::string target() const;
+  std::optional<TargetEstimate> last_target() const;
+  std::vector<TrackEstimate> Tracks() const;
+  EngineStatus Status() const;
+  // Engine time now (source clock).
+  absl::Time Now() const;
+
+ private:
+  Engine(const config::TetherConfig& config, std::unique_ptr<SourceInterface> source,
+         EngineOptions options, ClockInterface* clock);
+  void Run();
+  // Runs the pipeline on one measurement (or applies a target change).
+  void Dispatch(const std::variant<Measurement, TargetChange>& input, absl::Time now);
+  void Record(const v1::LogRecord& record);
+  void PublishSnapshot();
+
+  const config::TetherConfig config_;
+  std::unique_ptr<SourceInterface> source_;
+  const EngineOptions options_;
+  ClockInterface* clock_;
+  std::vector<EngineObserver*> observers_;
+  std::unique_ptr<recording::RecordingWriter> writer_;
+
+  // Engine thread only.
+  Pipeline pipeline_;
+  OrderedQueue queue_;
+  absl::Time wall_start_;
+  absl::Time source_start_;
+  absl::Time source_now_;
+  std::deque<absl::Time> uwb_times_, camera_times_;  // for rates (last 2 s)
+  uint64_t estimates_ = 0;
+
+  mutable absl::Mutex mu_;
+  std::vector<std::variant<Measurement, TargetChange>> inbox_ ABSL_GUARDED_BY(mu_);
+  std::string target_ ABSL_GUARDED_BY(mu_);
+  std::optional<TargetEstimate> last_target_ ABSL_GUARDED_BY(mu_);
+  std::vector<TrackEstimate> tracks_ ABSL_GUARDED_BY(mu_);
+  EngineStatus status_ ABSL_GUARDED_BY(mu_);
+  absl::Time now_ ABSL_GUARDED_BY(mu_);
+
+  std::atomic<bool> stop_{false};
+  absl::Notification finished_;
+  std::thread thread_;
+};
+
+}  // namespace tether

@@ -1,0 +1,120 @@
+#include "server/engine/engine.h"
+
+#include "gtest/gtest.h"
+#include "server/recording/recording.h"
+
+namespace tether {
+namespace {
+
+class CollectingObserver : public EngineObserver {
+ public:
+  void OnTarget(const TargetEstimate& e) override {
+    absl::MutexLock lock(&mu_);
+    targets_.push_back(e);
+  }
+  void OnTrackChanges(const std::vector<TrackEstimate>& c) override {
+    absl::MutexLock lock(&mu_);
+    track_changes_ += c.size();
+  }
+  std::vector<TargetEstimate> targets() {
+    absl::MutexLock lock(&mu_);
+    return targets_;
+  }
+  size_t track_changes() {
+    absl::MutexLock lock(&mu_);
+    return track_changes_;
+  }
+
+ private:
+  absl::Mutex mu_;
+  std::vector<TargetEstimate> targets_;
+  size_t track_changes_ = 0;
+};
+
+config::TetherConfig SimConfig(double duration_s) {
+  config::TetherConfig c = config::DefaultConfig();
+  c.simulator.duration_s = duration_s;
+  c.simulator.seed = 7;
+  return c;
+}
+
+// Runs a simulated engine as fast as possible to the end of the source.
+std::vector<TargetEstimate> RunToEnd(std::unique_ptr<SourceInterface> source,
+                                     const config::TetherConfig& c, const std::string& record,
+                                     bool set_target) {
+  EngineOptions options;
+  options.speed = 0;
+  options.record_path = record;
+  auto engine = Engine::Create(c, std::move(source), options);
+  EXPECT_TRUE(engine.ok()) << engine.status();
+  CollectingObserver observer;
+  (*engine)->AddObserver(&observer);
+  if (set_target) (*engine)->SetTarget("operators/sim-operator");
+  (*engine)->Start();
+  (*engine)->WaitUntilFinished();
+  (*engine)->Stop();
+  return observer.targets();
+}
+
+TEST(EngineTest, SimulatorDrivesTheOperatorEstimate) {
+  auto c = SimConfig(20);
+  auto source = MakeSimulatorSource(c, absl::FromUnixSeconds(1700000000));
+  ASSERT_TRUE(source.ok()) << source.status();
+  auto targets = RunToEnd(std::move(*source), c, "", true);
+  // 50 Hz UWB for 20 s: about 1000 estimates, in capture order.
+  EXPECT_GT(targets.size(), 900u);
+  int tracking = 0;
+  for (size_t i = 1; i < targets.size(); ++i) {
+    EXPECT_GE(targets[i].measurement_time, targets[i - 1].measurement_time);
+    EXPECT_EQ(targets[i].sequence, targets[i - 1].sequence + 1);
+    tracking += targets[i].state == TargetState::kTracking;
+  }
+  EXPECT_GT(tracking, 100) << "the camera should pair with UWB some of the time";
+}
+
+TEST(EngineTest, ReplayReproducesTheOutputsExactly) {
+  auto c = SimConfig(15);
+  const std::string first = ::testing::TempDir() + "/first.tlog";
+  const std::string second = ::testing::TempDir() + "/second.tlog";
+  auto source = MakeSimulatorSource(c, absl::FromUnixSeconds(1700000000));
+  ASSERT_TRUE(source.ok());
+  auto original = RunToEnd(std::move(*source), c, first, true);
+
+  auto replay = MakeReplaySource(first);
+  ASSERT_TRUE(replay.ok()) << replay.status();
+  auto replayed = RunToEnd(std::move(*replay), c, second, false);
+
+  ASSERT_EQ(original.size(), replayed.size());
+  ASSERT_GT(original.size(), 500u);
+  for (size_t i = 0; i < original.size(); ++i) {
+    const auto& a = original[i];
+    const auto& b = replayed[i];
+    ASSERT_EQ(a.sequence, b.sequence);
+    ASSERT_EQ(a.measurement_time, b.measurement_time);
+    ASSERT_EQ(a.state, b.state) << i;
+    ASSERT_EQ(a.position.has_value(), b.position.has_value());
+    if (a.position) {
+      ASSERT_EQ(a.position->mean, b.position->mean) << i;  // bit for bit
+      ASSERT_EQ(a.position->cov, b.position->cov) << i;
+    }
+  }
+  // The recordings' outputs match too, record for record.
+  auto ra = recording::ReadAll(first);
+  auto rb = recording::ReadAll(second);
+  ASSERT_TRUE(ra.ok() && rb.ok());
+  std::vector<std::string> pa, pb;
+  for (const auto& r : *ra) if (r.has_target_pose()) pa.push_back(r.target_pose().SerializeAsString());
+  for (const auto& r : *rb) if (r.has_target_pose()) pb.push_back(r.target_pose().SerializeAsString());
+  EXPECT_EQ(pa, pb);
+  int truth = 0;
+  for (const auto& r : *ra) truth += r.has_ground_truth();
+  EXPECT_GT(truth, 100) << "simulation recordings carry the ground truth";
+}
+
+TEST(EngineTest, MissingRecordingIsAClearError) {
+  auto s = MakeReplaySource("/nonexistent.tlog");
+  EXPECT_EQ(s.status().code(), absl::StatusCode::kNotFound);
+}
+
+}  // namespace
+}  // namespace tether

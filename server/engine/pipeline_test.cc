@@ -1,0 +1,171 @@
+#include "server/engine/pipeline.h"
+
+#include <cmath>
+
+#include "Eigen/Eigenvalues"
+#include "gtest/gtest.h"
+#include "server/models/camera.h"
+
+namespace tether {
+namespace {
+
+absl::Time T(int ms) { return absl::FromUnixMillis(1000000 + ms); }
+
+config::TetherConfig Config() {
+  config::TetherConfig c = config::DefaultConfig();
+  return c;
+}
+
+// Exact ranges from the configured anchors to p_R.
+UwbRanging Ranges(const config::TetherConfig& c, const Eigen::Vector2d& p_R, int ms) {
+  UwbRanging r;
+  r.capture_time = T(ms);
+  for (const auto& a : c.uwb.anchors) {
+    models::UwbRange range;
+    range.range_m = (p_R - a.p_RA).norm();
+    range.diagnostics.rx_power_dbm = -80;
+    range.diagnostics.first_path_power_dbm = -82;
+    r.ranges.push_back(range);
+  }
+  return r;
+}
+
+// A person at p_R seen by the camera: a column of keypoints 0.6-1.6 m high
+// (camera at the origin of R, floor 1 m below).
+PersonDetection Person(const config::TetherConfig& c, const Eigen::Vector2d& p_R) {
+  PersonDetection d;
+  const Eigen::Isometry3d X_CR = c.camera.X_RC.inverse();
+  for (int i = 0; i < 6; ++i) {
+    const Eigen::Vector3d p(p_R.x(), p_R.y(), -0.4 + 0.2 * i);
+    const Eigen::Vector3d p_C = X_CR * p;
+    auto pixel = models::ProjectToPixel(c.camera.intrinsics, p_C);
+    EXPECT_TRUE(pixel.ok());
+    Keypoint k;
+    k.part = i;
+    k.measurement.pixel = *pixel;
+    k.measurement.depth_m = p_C.z();
+    k.measurement.pixel_cov = Eigen::Matrix2d::Identity() * 9.0;
+    d.keypoints.push_back(k);
+  }
+  return d;
+}
+
+PersonDetections Frame(const config::TetherConfig& c, std::vector<Eigen::Vector2d> people, int ms) {
+  PersonDetections f;
+  f.capture_time = T(ms);
+  for (const auto& p : people) f.people.push_back(Person(c, p));
+  return f;
+}
+
+void ExpectValidCovariance(const Eigen::Matrix2d& cov) {
+  EXPECT_NEAR(cov(0, 1), cov(1, 0), 1e-12);
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> es(cov);
+  EXPECT_GT(es.eigenvalues().minCoeff(), 0.0);
+}
+
+TEST(PipelineTest, NoTargetWithoutOperator) {
+  auto c = Config();
+  Pipeline p(c);
+  auto out = p.Process(Ranges(c, {3, 0.5}, 0));
+  ASSERT_TRUE(out.target);
+  EXPECT_EQ(out.target->state, TargetState::kNoTarget);
+}
+
+TEST(PipelineTest, FusesUwbWithTheAgreeingPersonAndShrinksBothAxes) {
+  auto c = Config();
+  Pipeline p(c);
+  p.SetTarget("operators/alice");
+  const Eigen::Vector2d op(4.0, 0.8), bystander(2.5, -1.0);
+  p.Process(Frame(c, {bystander, op}, 0));
+  auto out = p.Process(Ranges(c, op, 10));
+  ASSERT_TRUE(out.target);
+  const TargetEstimate& e = *out.target;
+  EXPECT_EQ(e.state, TargetState::kTracking);
+  ASSERT_TRUE(e.position);
+  EXPECT_LT((e.position->mean - op).norm(), 0.1);
+  ASSERT_EQ(e.sources.size(), 2u);
+  const auto& uwb = e.sources[0].estimate;
+  const auto& cam = e.sources[1].estimate;
+  EXPECT_LT((cam.mean - op).norm(), 0.2);  // the operator, not the bystander
+  ExpectValidCovariance(e.position->cov);
+  // Fused no larger than either input, in every direction.
+  for (const auto* input : {&uwb.cov, &cam.cov}) {
+    Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> es(*input - e.position->cov);
+    EXPECT_GE(es.eigenvalues().minCoeff(), -1e-12);
+  }
+  EXPECT_EQ(e.operator_name, "operators/alice");
+}
+
+TEST(PipelineTest, CameraResolvesTheMirrorBehindTheBaseline) {
+  auto c = Config();
+  Pipeline p(c);
+  p.SetTarget("operators/alice");
+  const Eigen::Vector2d op(3.0, 1.0);
+  p.Process(Frame(c, {op}, 0));
+  auto out = p.Process(Ranges(c, op, 10));
+  ASSERT_TRUE(out.target && out.target->position);
+  EXPECT_GT(out.target->position->mean.x(), 0);
+  // Out of view, the side nearest the last estimate is kept.
+  const Eigen::Vector2d moved(2.9, 1.1);
+  out = p.Process(Ranges(c, moved, 500));
+  ASSERT_TRUE(out.target && out.target->position);
+  EXPECT_EQ(out.target->state, TargetState::kUwbOnly);
+  EXPECT_LT((out.target->position->mean - moved).norm(), 0.05);
+}
+
+TEST(PipelineTest, InconsistentCameraFixIsRejectedAndCounted) {
+  auto c = Config();
+  Pipeline p(c);
+  p.SetTarget("operators/alice");
+  p.Process(Frame(c, {{5.0, -2.0}}, 0));  // someone else, far from the tag
+  auto out = p.Process(Ranges(c, {2.0, 1.0}, 10));
+  ASSERT_TRUE(out.target);
+  EXPECT_EQ(out.target->state, TargetState::kUwbOnly);
+  EXPECT_EQ(p.fusion_rejections(), 1u);
+  ASSERT_EQ(out.target->sources.size(), 2u);
+  EXPECT_FALSE(out.target->sources[1].used);
+}
+
+TEST(PipelineTest, BadRangesAreCountedNotFused) {
+  auto c = Config();
+  Pipeline p(c);
+  p.SetTarget("operators/alice");
+  UwbRanging r = Ranges(c, {3, 0}, 0);
+  r.ranges[0].range_m = std::nan("");
+  EXPECT_FALSE(p.Process(r).target);
+  r.ranges.pop_back();
+  EXPECT_FALSE(p.Process(r).target);
+  EXPECT_EQ(p.uwb_counters().errors, 2u);
+}
+
+TEST(PipelineTest, TracksAreCreatedConfirmedAndDeleted) {
+  auto c = Config();
+  Pipeline p(c);
+  for (int i = 0; i < 4; ++i) p.Process(Frame(c, {{3.0, 0.5}, {5.0, -1.5}}, i * 66));
+  auto tracks = p.Tracks();
+  ASSERT_EQ(tracks.size(), 2u);
+  for (const auto& t : tracks) EXPECT_EQ(t.status, TrackEstimate::Status::kConfirmed);
+  auto out = p.Process(Frame(c, {}, 2000));
+  int deleted = 0;
+  for (const auto& t : out.track_changes) deleted += t.status == TrackEstimate::Status::kDeleted;
+  EXPECT_EQ(deleted, 2);
+  EXPECT_TRUE(p.Tracks().empty());
+}
+
+TEST(PipelineTest, CameraOnlyWhenUwbGoesQuiet) {
+  auto c = Config();
+  Pipeline p(c);
+  p.SetTarget("operators/alice");
+  const Eigen::Vector2d op(3.0, 0.2);
+  p.Process(Frame(c, {op}, 0));
+  ASSERT_TRUE(p.Process(Ranges(c, op, 10)).target);
+  auto out = p.Process(Frame(c, {op + Eigen::Vector2d(0.05, 0)}, 500));
+  ASSERT_TRUE(out.target);
+  EXPECT_EQ(out.target->state, TargetState::kCameraOnly);
+  out = p.Process(Frame(c, {}, 3000));
+  ASSERT_TRUE(out.target);
+  EXPECT_EQ(out.target->state, TargetState::kLost);
+}
+
+}  // namespace
+}  // namespace tether

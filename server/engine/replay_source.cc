@@ -1,0 +1,98 @@
+// A recording as a source: inputs, target changes and ground truth in file
+// order, each available at its recorded arrival time.
+
+#include <vector>
+
+#include "absl/strings/str_cat.h"
+#include "server/engine/source.h"
+#include "server/protoconv/protoconv.h"
+#include "server/recording/recording.h"
+
+namespace tether {
+namespace {
+
+class ReplaySource final : public SourceInterface {
+ public:
+  ReplaySource(std::string source_name, absl::Time start, std::vector<SourceEvent> events)
+      : name_(std::move(source_name)), start_(start), events_(std::move(events)) {}
+
+  std::string name() const override { return "replay"; }
+  absl::Time start_time() const override { return start_; }
+  bool in_dispatch_order() const override { return true; }
+  absl::Duration max_latency() const override { return absl::ZeroDuration(); }
+
+  bool Poll(absl::Time until, std::vector<SourceEvent>* out) override {
+    while (next_ < events_.size() && events_[next_].available_time <= until) {
+      out->push_back(events_[next_++]);
+    }
+    return next_ < events_.size();
+  }
+
+ private:
+  std::string name_;
+  absl::Time start_;
+  std::vector<SourceEvent> events_;
+  size_t next_ = 0;
+};
+
+}  // namespace
+
+absl::StatusOr<std::unique_ptr<SourceInterface>> MakeReplaySource(const std::string& path) {
+  auto records = recording::ReadAll(path);
+  if (!records.ok()) return records.status();
+  std::vector<SourceEvent> events;
+  std::string recorded_source = "unknown";
+  std::optional<absl::Time> start;
+  absl::Time last = absl::InfinitePast();
+  for (size_t i = 0; i < records->size(); ++i) {
+    const v1::LogRecord& r = (*records)[i];
+    const absl::Time time = protoconv::FromProto(r.time());
+    const absl::Time arrival =
+        r.has_arrival_time() ? protoconv::FromProto(r.arrival_time()) : time;
+    // Keep availability monotone so file order is dispatch order.
+    const absl::Time available = std::max(arrival, last);
+    switch (r.record_case()) {
+      case v1::LogRecord::kHeader:
+        recorded_source = r.header().source();
+        start = protoconv::FromProto(r.header().start_time());
+        continue;
+      case v1::LogRecord::kTargetPose:
+        continue;  // an output: the replay produces its own
+      case v1::LogRecord::kSetTarget:
+        events.push_back({available, TargetChange{r.set_target().operator_()}});
+        break;
+      case v1::LogRecord::kGroundTruth: {
+        GroundTruth g;
+        g.time = time;
+        for (const auto& p : r.ground_truth().people()) {
+          GroundTruth::Person person;
+          person.id = p.id();
+          person.is_operator = p.is_operator();
+          person.p_R = {p.position_m().x(), p.position_m().y()};
+          person.v_R = {p.velocity_mps().x(), p.velocity_mps().y()};
+          person.yaw_rad = p.yaw_rad();
+          g.people.push_back(person);
+        }
+        g.p_OR = {r.ground_truth().robot_position_m().x(), r.ground_truth().robot_position_m().y()};
+        g.robot_yaw_rad = r.ground_truth().robot_yaw_rad();
+        events.push_back({available, g});
+        break;
+      }
+      default: {
+        auto m = protoconv::FromRecord(r);
+        if (!m.ok()) {
+          return absl::InvalidArgumentError(
+              absl::StrCat(path, ": record ", i, ": ", m.status().message()));
+        }
+        events.push_back({available, std::move(*m)});
+        break;
+      }
+    }
+    last = available;
+  }
+  if (!start) start = events.empty() ? absl::UnixEpoch() : events.front().available_time;
+  return std::unique_ptr<SourceInterface>(
+      new ReplaySource(recorded_source, *start, std::move(events)));
+}
+
+}  // namespace tether

@@ -1,0 +1,52 @@
+#pragma once
+// Where measurements come from: the simulator, a recording, or (later) the
+// serial and camera drivers. A source is polled by the engine thread.
+
+#include <memory>
+#include <string>
+#include <variant>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "absl/time/time.h"
+#include "server/config/config.h"
+#include "server/measurements/measurements.h"
+
+namespace tether {
+
+// The followed operator changes ("" = none).
+struct TargetChange {
+  std::string operator_name;
+};
+
+struct SourceEvent {
+  absl::Time available_time;  // when the engine may see it (capture + latency)
+  std::variant<Measurement, GroundTruth, TargetChange> payload;
+};
+
+// Polled by the engine thread only: thread-compatible.
+class SourceInterface {
+ public:
+  virtual ~SourceInterface() = default;
+  virtual std::string name() const = 0;  // "simulator", "replay", ...
+  // The source's own time at the engine's start; the engine's clock runs from it.
+  virtual absl::Time start_time() const = 0;
+  // Appends every event with available_time <= until, in that order. Returns
+  // false once the source has ended (no event will follow).
+  virtual bool Poll(absl::Time until, std::vector<SourceEvent>* out) = 0;
+  // True when the events are already in dispatch order (a recording): the
+  // engine then bypasses its reorder queue so a replay reproduces exactly.
+  virtual bool in_dispatch_order() const { return false; }
+  // Largest capture-to-available latency of its sensors (the reorder window).
+  virtual absl::Duration max_latency() const = 0;
+};
+
+// The built-in simulator (server/sim) as a source.
+absl::StatusOr<std::unique_ptr<SourceInterface>> MakeSimulatorSource(
+    const config::TetherConfig& config, absl::Time start_time);
+
+// A recording (server/recording) as a source: its inputs, target changes and
+// ground truth in file order.
+absl::StatusOr<std::unique_ptr<SourceInterface>> MakeReplaySource(const std::string& path);
+
+}  // namespace tether

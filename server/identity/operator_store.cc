@@ -1,0 +1,81 @@
+#include "server/identity/operator_store.h"
+
+#include <algorithm>
+
+#include "absl/strings/match.h"
+#include "absl/strings/str_cat.h"
+
+namespace tether::identity {
+
+absl::Status ValidateOperatorId(const std::string& id, const std::string& field) {
+  if (id.empty() || id.size() > 63) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(field, ": must be 1-63 characters, got ", id.size()));
+  }
+  if (!(id[0] >= 'a' && id[0] <= 'z')) {
+    return absl::InvalidArgumentError(absl::StrCat(field, ": must start with a letter a-z"));
+  }
+  for (size_t i = 0; i < id.size(); ++i) {
+    const char c = id[i];
+    if (!((c >= 'a' && c <= 'z') || (c >= '0' && c <= '9') || c == '-')) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          field, ": character ", i + 1, " is not one of [a-z0-9-]"));
+    }
+  }
+  return absl::OkStatus();
+}
+
+absl::StatusOr<std::string> ParseOperatorName(const std::string& name, const std::string& field) {
+  constexpr absl::string_view kPrefix = "operators/";
+  if (!absl::StartsWith(name, kPrefix)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(field, ": must look like \"operators/{operator_id}\", got \"",
+                     name.substr(0, 80), "\""));
+  }
+  std::string id = name.substr(kPrefix.size());
+  absl::Status s = ValidateOperatorId(id, field);
+  if (!s.ok()) return s;
+  return id;
+}
+
+std::string OperatorName(const std::string& id) { return absl::StrCat("operators/", id); }
+
+absl::Status InMemoryOperatorStore::Create(const OperatorRecord& record) {
+  absl::MutexLock lock(&mu_);
+  auto it = std::lower_bound(records_.begin(), records_.end(), record.id,
+                             [](const OperatorRecord& r, const std::string& id) { return r.id < id; });
+  if (it != records_.end() && it->id == record.id) {
+    return absl::AlreadyExistsError(absl::StrCat("operator \"", record.id, "\" already exists"));
+  }
+  records_.insert(it, record);
+  return absl::OkStatus();
+}
+
+absl::StatusOr<OperatorRecord> InMemoryOperatorStore::Get(const std::string& id) const {
+  absl::MutexLock lock(&mu_);
+  for (const auto& r : records_) {
+    if (r.id == id) return r;
+  }
+  return absl::NotFoundError(absl::StrCat("operator \"", id, "\" not found"));
+}
+
+std::vector<OperatorRecord> InMemoryOperatorStore::List(const std::string& after, int limit) const {
+  absl::MutexLock lock(&mu_);
+  std::vector<OperatorRecord> out;
+  for (const auto& r : records_) {
+    if (static_cast<int>(out.size()) >= limit) break;
+    if (after.empty() || r.id > after) out.push_back(r);
+  }
+  return out;
+}
+
+absl::Status InMemoryOperatorStore::Delete(const std::string& id) {
+  absl::MutexLock lock(&mu_);
+  auto it = std::find_if(records_.begin(), records_.end(),
+                         [&](const OperatorRecord& r) { return r.id == id; });
+  if (it == records_.end()) return absl::NotFoundError(absl::StrCat("operator \"", id, "\" not found"));
+  records_.erase(it);
+  return absl::OkStatus();
+}
+
+}  // namespace tether::identity

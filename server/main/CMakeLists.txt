@@ -1,0 +1,13 @@
+# `tether`: the command-line tools (subcommands in tether_main.cc).
+add_executable(tether tether_main.cc)
+target_link_libraries(tether PRIVATE tether_tools tether_recording absl::span)
+tether_set_warnings(tether)
+
+# Smoke run of the design tool with the built-in defaults.
+add_test(NAME tether_uncertainty_cli COMMAND tether uncertainty --at 4,0 --at 6,-2)
+
+# `tetherd`: the service.
+add_executable(tetherd tetherd_main.cc)
+target_link_libraries(tetherd PRIVATE tether_service tether_engine tether_config tether_identity
+  gRPC::grpc++_reflection absl::flags absl::flags_parse absl::flags_usage)
+tether_set_warnings(tetherd)

@@ -1,0 +1,174 @@
+// tetherd: the Tether service. Runs the pipeline on a source (the built-in
+// simulator by default, a recording, or real sensors) and serves tether.v1.
+//
+//   tetherd [--config FILE] [--listen ADDR] [--record FILE] [--replay FILE]
+//
+// SIGTERM/SIGINT: health goes NOT_SERVING, every stream ends with
+// UNAVAILABLE, and the process exits within 2 s.
+
+#include <signal.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <cstdio>
+#include <fstream>
+#include <iostream>
+#include <memory>
+#include <sstream>
+#include <thread>
+
+#include "absl/flags/flag.h"
+#include "absl/flags/parse.h"
+#include "absl/flags/usage.h"
+#include "absl/strings/str_cat.h"
+#include "grpc/health/v1/health.pb.h"
+#include "grpcpp/ext/proto_server_reflection_plugin.h"
+#include "grpcpp/health_check_service_interface.h"
+#include "grpcpp/server_builder.h"
+#include "server/config/config.h"
+#include "server/engine/engine.h"
+#include "server/identity/operator_store.h"
+#include "server/service/tracker_service.h"
+
+ABSL_FLAG(std::string, config, "", "YAML configuration file (default: built-in simulator)");
+ABSL_FLAG(std::string, listen, "", "address to serve on (default: service.listen, 127.0.0.1:50051)");
+ABSL_FLAG(std::string, record, "", "write every input, output and ground truth to this file");
+ABSL_FLAG(std::string, replay, "", "re-run the inputs of a recording instead of the configured source");
+ABSL_FLAG(double, replay_speed, 1.0, "replay pace: 1 = as recorded, 0 = as fast as possible");
+ABSL_FLAG(bool, exit_when_done, false, "exit once the source has ended (replay, bounded simulation)");
+
+namespace tether {
+namespace {
+
+constexpr char kSimOperatorId[] = "sim-operator";
+
+int Fail(const std::string& message) {
+  std::cerr << "tetherd: " << message << "\n";
+  return 2;
+}
+
+std::string ReadFile(const std::string& path) {
+  std::ifstream in(path);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+int Main(int argc, char** argv) {
+  absl::SetProgramUsageMessage(
+      "the Tether service: tetherd [--config FILE] [--listen ADDR] [--record FILE] [--replay FILE]");
+  absl::ParseCommandLine(argc, argv);
+
+  // Block the shutdown signals in every thread; one thread waits for them.
+  sigset_t signals;
+  sigemptyset(&signals);
+  sigaddset(&signals, SIGINT);
+  sigaddset(&signals, SIGTERM);
+  pthread_sigmask(SIG_BLOCK, &signals, nullptr);
+
+  config::TetherConfig config = config::DefaultConfig();
+  std::string config_yaml;
+  if (const std::string path = absl::GetFlag(FLAGS_config); !path.empty()) {
+    auto loaded = config::LoadConfigFile(path);
+    if (!loaded.ok()) return Fail(std::string(loaded.status().message()));
+    config = *loaded;
+    config_yaml = ReadFile(path);
+  }
+  if (const std::string listen = absl::GetFlag(FLAGS_listen); !listen.empty()) {
+    config.service.listen = listen;
+  }
+
+  // The source.
+  std::unique_ptr<SourceInterface> source;
+  bool simulated = false;
+  double speed = 1.0;
+  if (const std::string replay = absl::GetFlag(FLAGS_replay); !replay.empty()) {
+    auto s = MakeReplaySource(replay);
+    if (!s.ok()) return Fail(std::string(s.status().message()));
+    source = std::move(*s);
+    speed = absl::GetFlag(FLAGS_replay_speed);
+    if (!(speed >= 0)) return Fail("--replay_speed: must be >= 0");
+  } else if (config.source == config::SourceKind::kSimulator) {
+    auto s = MakeSimulatorSource(config, absl::Now());
+    if (!s.ok()) return Fail(std::string(s.status().message()));
+    source = std::move(*s);
+    simulated = true;
+    speed = config.simulator.realtime_factor;
+  } else if (config.source == config::SourceKind::kReplay) {
+    auto s = MakeReplaySource(config.replay_file);
+    if (!s.ok()) return Fail(std::string(s.status().message()));
+    source = std::move(*s);
+  } else {
+    return Fail("source: serial sensors are not available in this build yet");
+  }
+
+  EngineOptions options;
+  options.record_path = absl::GetFlag(FLAGS_record);
+  options.config_yaml = config_yaml;
+  options.speed = speed;
+  options.source_is_wall_clock = simulated && speed == 1.0;
+  auto engine = Engine::Create(config, std::move(source), options);
+  if (!engine.ok()) return Fail(std::string(engine.status().message()));
+
+  identity::InMemoryOperatorStore operators;
+  if (simulated) {
+    // The simulated operator is enrolled and followed from the start, so a
+    // subscriber sees poses at once.
+    operators.Create({kSimOperatorId, "Simulated operator", absl::Now(), 0, 0}).IgnoreError();
+    (*engine)->SetTarget(identity::OperatorName(kSimOperatorId));
+  }
+
+  service::ServiceOptions service_options;
+  service_options.max_streams = config.service.max_streams;
+  service_options.heartbeat = config.service.heartbeat;
+  service::TrackerService tracker(engine->get(), &operators, service_options);
+  (*engine)->AddObserver(&tracker);
+
+  // Keep the health proto's descriptor in the binary so reflection can serve it.
+  (void)grpc::health::v1::HealthCheckRequest::descriptor();
+  grpc::EnableDefaultHealthCheckService(true);
+  grpc::reflection::InitProtoReflectionServerBuilderPlugin();
+  grpc::ServerBuilder builder;
+  int port = 0;
+  builder.AddListeningPort(config.service.listen, grpc::InsecureServerCredentials(), &port);
+  builder.SetMaxReceiveMessageSize(config.service.max_message_bytes);
+  builder.SetMaxSendMessageSize(config.service.max_message_bytes);
+  builder.RegisterService(&tracker);
+  std::unique_ptr<grpc::Server> server = builder.BuildAndStart();
+  if (server == nullptr || port == 0) {
+    return Fail(absl::StrCat("listen: cannot serve on ", config.service.listen));
+  }
+  server->GetHealthCheckService()->SetServingStatus(true);
+  server->GetHealthCheckService()->SetServingStatus(v1::Tracker::service_full_name(), true);
+  (*engine)->Start();
+  std::cout << "tetherd: serving tether.v1 on " << config.service.listen << " (port " << port
+            << ", source " << (*engine)->Status().source << ")" << std::endl;
+
+  // Shutdown: on a signal, or when the source ends with --exit_when_done.
+  std::atomic<bool> stopping{false};
+  std::thread done_watcher;
+  if (absl::GetFlag(FLAGS_exit_when_done)) {
+    done_watcher = std::thread([&] {
+      while (!stopping && !(*engine)->finished()) absl::SleepFor(absl::Milliseconds(20));
+      if (!stopping) kill(getpid(), SIGTERM);
+    });
+  }
+  int signal_number = 0;
+  sigwait(&signals, &signal_number);
+  std::cout << "tetherd: shutting down (" << (signal_number == SIGINT ? "SIGINT" : "SIGTERM") << ")"
+            << std::endl;
+  stopping = true;
+  server->GetHealthCheckService()->SetServingStatus(false);
+  server->GetHealthCheckService()->SetServingStatus(v1::Tracker::service_full_name(), false);
+  tracker.FinishAllStreams();
+  server->Shutdown(std::chrono::system_clock::now() + std::chrono::milliseconds(1000));
+  (*engine)->Stop();
+  if (done_watcher.joinable()) done_watcher.join();
+  server->Wait();
+  return 0;
+}
+
+}  // namespace
+}  // namespace tether
+
+int main(int argc, char** argv) { return tether::Main(argc, argv); }

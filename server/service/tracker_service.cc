@@ -1,0 +1,601 @@
+#include "server/service/tracker_service.h"
+
+#include <cmath>
+#include <deque>
+#include <map>
+
+#include "absl/strings/str_cat.h"
+#include "server/protoconv/protoconv.h"
+#include "server/service/status_util.h"
+
+namespace tether::service {
+namespace {
+
+constexpr int kDefaultPageSize = 100;
+constexpr int kMaxPageSize = 1000;
+// A subscriber's conflation buffer for track updates; past this it is
+// replaced by a fresh snapshot (bounded memory for a stalled client).
+constexpr size_t kMaxPendingTracks = 1000;
+
+grpc::ServerUnaryReactor* Reply(grpc::CallbackServerContext* ctx, const grpc::Status& s) {
+  grpc::ServerUnaryReactor* r = ctx->DefaultReactor();
+  r->Finish(s);
+  return r;
+}
+
+grpc::Status Invalid(const std::string& message) {
+  return grpc::Status(grpc::StatusCode::INVALID_ARGUMENT, message);
+}
+
+// The period that `max_rate_hz` allows, or an error naming the field.
+absl::StatusOr<absl::Duration> MinPeriod(double max_rate_hz) {
+  if (!std::isfinite(max_rate_hz) || max_rate_hz < 0) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("max_rate_hz: must be a finite number >= 0 (0 = every update), got ",
+                     max_rate_hz));
+  }
+  if (max_rate_hz == 0) return absl::ZeroDuration();
+  return absl::Seconds(1.0 / max_rate_hz);
+}
+
+// Characters (code points) of a UTF-8 string; protobuf has already checked
+// that a `string` field is valid UTF-8.
+size_t Utf8Length(const std::string& s) {
+  size_t n = 0;
+  for (unsigned char c : s) n += (c & 0xC0) != 0x80;
+  return n;
+}
+
+void ToProto(const identity::OperatorRecord& r, v1::Operator* out) {
+  out->set_name(identity::OperatorName(r.id));
+  out->set_display_name(r.display_name);
+  *out->mutable_create_time() = protoconv::ToProto(r.create_time);
+  out->set_face_templates(r.face_templates);
+  out->set_body_templates(r.body_templates);
+}
+
+// A stream refused before it started: finishes at once with `status`.
+template <typename T>
+class RejectedWriter final : public grpc::ServerWriteReactor<T> {
+ public:
+  explicit RejectedWriter(const grpc::Status& status) { this->Finish(status); }
+  void OnDone() override { delete this; }
+};
+
+}  // namespace
+
+// ------------------------------------------------------------ StreamTargetPose
+
+class PoseStream final : public grpc::ServerWriteReactor<v1::TargetPose> {
+ public:
+  PoseStream(TrackerService* service, absl::Duration min_period, bool include_sources)
+      : service_(service), min_period_(min_period), include_sources_(include_sources) {}
+
+  // Engine thread (under the service's lock): replace the pending pose.
+  void Offer(const std::shared_ptr<const v1::TargetPose>& full,
+             const std::shared_ptr<const v1::TargetPose>& lean, absl::Time now) {
+    {
+      absl::MutexLock lock(&mu_);
+      if (finish_requested_) return;
+      pending_ = include_sources_ ? full : lean;
+    }
+    MaybeWrite(now);
+  }
+
+  // Sends the pending pose if the rate limit now allows it.
+  void MaybeWrite(absl::Time now) {
+    {
+      absl::MutexLock lock(&mu_);
+      if (in_flight_ || finish_requested_ || pending_ == nullptr) return;
+      if (now - last_write_ < min_period_) return;
+      in_flight_msg_ = std::move(pending_);
+      pending_.reset();
+      in_flight_ = true;
+      last_write_ = now;
+    }
+    StartWrite(in_flight_msg_.get());
+  }
+
+  void RequestFinish(const grpc::Status& status) {
+    {
+      absl::MutexLock lock(&mu_);
+      if (finish_requested_) return;
+      finish_requested_ = true;
+      final_status_ = status;
+      if (in_flight_) return;  // OnWriteDone finishes
+    }
+    Finish(status);
+  }
+
+  void OnWriteDone(bool ok) override {
+    bool finish_now = false;
+    {
+      absl::MutexLock lock(&mu_);
+      in_flight_ = false;
+      in_flight_msg_.reset();
+      finish_now = finish_requested_;
+    }
+    if (finish_now) {
+      Finish(final_status_);
+      return;
+    }
+    if (!ok) {
+      RequestFinish(grpc::Status(grpc::StatusCode::CANCELLED, "write failed: client gone"));
+      return;
+    }
+    MaybeWrite(absl::Now());
+  }
+
+  void OnCancel() override { RequestFinish(grpc::Status::CANCELLED); }
+
+  void OnDone() override {
+    service_->RemovePoseStream(this);
+    delete this;
+  }
+
+ private:
+  TrackerService* const service_;
+  const absl::Duration min_period_;
+  const bool include_sources_;
+  absl::Mutex mu_;
+  std::shared_ptr<const v1::TargetPose> pending_ ABSL_GUARDED_BY(mu_);
+  std::shared_ptr<const v1::TargetPose> in_flight_msg_;  // set only while !in_flight_
+  bool in_flight_ ABSL_GUARDED_BY(mu_) = false;
+  bool finish_requested_ ABSL_GUARDED_BY(mu_) = false;
+  grpc::Status final_status_;
+  absl::Time last_write_ ABSL_GUARDED_BY(mu_) = absl::InfinitePast();
+};
+
+// ------------------------------------------------------------ StreamTracks
+
+class TracksStream final : public grpc::ServerWriteReactor<v1::StreamTracksResponse> {
+ public:
+  TracksStream(TrackerService* service, absl::Duration min_period, absl::Duration heartbeat)
+      : service_(service), min_period_(min_period), heartbeat_(heartbeat) {}
+
+  void SetSnapshot(std::vector<TrackEstimate> tracks, absl::Time time) {
+    absl::MutexLock lock(&mu_);
+    snapshot_ = std::move(tracks);
+    snapshot_time_ = time;
+    snapshot_pending_ = true;
+    pending_.clear();
+    order_.clear();
+  }
+
+  // Engine thread: conflate per track id.
+  void Offer(const std::vector<TrackEstimate>& changes) {
+    absl::MutexLock lock(&mu_);
+    if (finish_requested_) return;
+    for (const TrackEstimate& t : changes) {
+      if (pending_.emplace(t.id, t).second) {
+        order_.push_back(t.id);
+      } else {
+        pending_[t.id] = t;
+      }
+    }
+    if (pending_.size() > kMaxPendingTracks) overflowed_ = true;
+  }
+
+  void MaybeWrite(absl::Time now) {
+    {
+      absl::MutexLock lock(&mu_);
+      if (in_flight_ || finish_requested_) return;
+      if (overflowed_) {
+        // Too far behind: start over from the current state.
+        overflowed_ = false;
+        pending_.clear();
+        order_.clear();
+        snapshot_pending_ = true;
+        snapshot_ = service_->engine_->Tracks();
+        snapshot_time_ = now;
+      }
+      msg_.Clear();
+      if (snapshot_pending_) {
+        snapshot_pending_ = false;
+        auto* snap = msg_.mutable_snapshot();
+        for (const TrackEstimate& t : snapshot_) protoconv::ToProto(t, snap->add_tracks());
+        *snap->mutable_measurement_time() = protoconv::ToProto(snapshot_time_);
+        snapshot_.clear();
+      } else if (!order_.empty() && now - last_write_ >= min_period_) {
+        const uint64_t id = order_.front();
+        order_.pop_front();
+        protoconv::ToProto(pending_[id], msg_.mutable_update());
+        pending_.erase(id);
+      } else if (order_.empty() && now - last_write_ >= heartbeat_) {
+        msg_.mutable_heartbeat();
+      } else {
+        return;
+      }
+      msg_.set_sequence(++sequence_);
+      *msg_.mutable_publish_time() = protoconv::ToProto(absl::Now());
+      in_flight_ = true;
+      last_write_ = now;
+    }
+    StartWrite(&msg_);
+  }
+
+  void RequestFinish(const grpc::Status& status) {
+    {
+      absl::MutexLock lock(&mu_);
+      if (finish_requested_) return;
+      finish_requested_ = true;
+      final_status_ = status;
+      if (in_flight_) return;
+    }
+    Finish(status);
+  }
+
+  void OnWriteDone(bool ok) override {
+    bool finish_now = false;
+    {
+      absl::MutexLock lock(&mu_);
+      in_flight_ = false;
+      finish_now = finish_requested_;
+    }
+    if (finish_now) {
+      Finish(final_status_);
+      return;
+    }
+    if (!ok) {
+      RequestFinish(grpc::Status(grpc::StatusCode::CANCELLED, "write failed: client gone"));
+      return;
+    }
+    MaybeWrite(absl::Now());
+  }
+
+  void OnCancel() override { RequestFinish(grpc::Status::CANCELLED); }
+
+  void OnDone() override {
+    service_->RemoveTracksStream(this);
+    delete this;
+  }
+
+ private:
+  TrackerService* const service_;
+  const absl::Duration min_period_;
+  const absl::Duration heartbeat_;
+  absl::Mutex mu_;
+  bool snapshot_pending_ ABSL_GUARDED_BY(mu_) = false;
+  std::vector<TrackEstimate> snapshot_ ABSL_GUARDED_BY(mu_);
+  absl::Time snapshot_time_ ABSL_GUARDED_BY(mu_);
+  std::map<uint64_t, TrackEstimate> pending_ ABSL_GUARDED_BY(mu_);
+  std::deque<uint64_t> order_ ABSL_GUARDED_BY(mu_);
+  bool overflowed_ ABSL_GUARDED_BY(mu_) = false;
+  v1::StreamTracksResponse msg_;  // written only while !in_flight_
+  uint64_t sequence_ ABSL_GUARDED_BY(mu_) = 0;
+  bool in_flight_ ABSL_GUARDED_BY(mu_) = false;
+  bool finish_requested_ ABSL_GUARDED_BY(mu_) = false;
+  grpc::Status final_status_;
+  absl::Time last_write_ ABSL_GUARDED_BY(mu_) = absl::InfinitePast();
+};
+
+// ------------------------------------------------------------ TrackerService
+
+TrackerService::TrackerService(Engine* engine, identity::OperatorStoreInterface* operators,
+                               ServiceOptions options)
+    : engine_(engine), operators_(operators), options_(std::move(options)) {}
+
+TrackerService::~TrackerService() = default;
+
+int TrackerService::stream_count() const {
+  absl::MutexLock lock(&mu_);
+  return streams_;
+}
+
+grpc::Status TrackerService::AdmitStream() {
+  absl::MutexLock lock(&mu_);
+  if (shutting_down_) return grpc::Status(grpc::StatusCode::UNAVAILABLE, "server is shutting down");
+  if (streams_ >= options_.max_streams) {
+    return grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
+                        absl::StrCat("too many streams: the server allows ", options_.max_streams,
+                                     " concurrent streams (service.max_streams)"));
+  }
+  ++streams_;
+  return grpc::Status::OK;
+}
+
+void TrackerService::RemovePoseStream(PoseStream* s) {
+  absl::MutexLock lock(&mu_);
+  if (pose_streams_.erase(s) > 0) --streams_;
+}
+
+void TrackerService::RemoveTracksStream(TracksStream* s) {
+  absl::MutexLock lock(&mu_);
+  if (tracks_streams_.erase(s) > 0) --streams_;
+}
+
+void TrackerService::FinishAllStreams() {
+  absl::MutexLock lock(&mu_);
+  shutting_down_ = true;
+  // Reactions never run inline in Finish (user reactors are not inlineable),
+  // so OnDone cannot re-enter this lock here.
+  const grpc::Status unavailable(grpc::StatusCode::UNAVAILABLE, "server is shutting down");
+  for (PoseStream* s : pose_streams_) s->RequestFinish(unavailable);
+  for (TracksStream* s : tracks_streams_) s->RequestFinish(unavailable);
+}
+
+void TrackerService::OnTarget(const TargetEstimate& estimate) {
+  // Convert once; every subscriber shares the message.
+  auto full = std::make_shared<v1::TargetPose>();
+  protoconv::ToProto(estimate, /*include_sources=*/true, full.get());
+  *full->mutable_publish_time() = protoconv::ToProto(absl::Now());
+  auto lean = std::make_shared<v1::TargetPose>(*full);
+  lean->clear_sources();
+  const absl::Time now = absl::Now();
+  absl::MutexLock lock(&mu_);
+  ++poses_published_;
+  for (PoseStream* s : pose_streams_) s->Offer(full, lean, now);
+}
+
+void TrackerService::OnTrackChanges(const std::vector<TrackEstimate>& changes) {
+  const absl::Time now = absl::Now();
+  absl::MutexLock lock(&mu_);
+  for (TracksStream* s : tracks_streams_) {
+    s->Offer(changes);
+    s->MaybeWrite(now);
+  }
+}
+
+void TrackerService::OnTick(absl::Time) {
+  // Rate-limited poses and heartbeats are sent from here.
+  const absl::Time now = absl::Now();
+  absl::MutexLock lock(&mu_);
+  for (PoseStream* s : pose_streams_) s->MaybeWrite(now);
+  for (TracksStream* s : tracks_streams_) s->MaybeWrite(now);
+}
+
+grpc::ServerWriteReactor<v1::TargetPose>* TrackerService::StreamTargetPose(
+    grpc::CallbackServerContext* ctx, const v1::StreamTargetPoseRequest* req) {
+  auto period = MinPeriod(req->max_rate_hz());
+  if (!period.ok()) return new RejectedWriter<v1::TargetPose>(ToGrpc(period.status()));
+  grpc::Status admitted = AdmitStream();
+  if (!admitted.ok()) return new RejectedWriter<v1::TargetPose>(admitted);
+  auto* stream = new PoseStream(this, *period, req->include_sources());
+  absl::MutexLock lock(&mu_);
+  pose_streams_.insert(stream);
+  return stream;
+}
+
+grpc::ServerWriteReactor<v1::StreamTracksResponse>* TrackerService::StreamTracks(
+    grpc::CallbackServerContext* ctx, const v1::StreamTracksRequest* req) {
+  auto period = MinPeriod(req->max_rate_hz());
+  if (!period.ok()) return new RejectedWriter<v1::StreamTracksResponse>(ToGrpc(period.status()));
+  grpc::Status admitted = AdmitStream();
+  if (!admitted.ok()) return new RejectedWriter<v1::StreamTracksResponse>(admitted);
+  auto* stream = new TracksStream(this, *period, options_.heartbeat);
+  {
+    absl::MutexLock lock(&mu_);
+    tracks_streams_.insert(stream);
+  }
+  // Registered first, so no change between the snapshot and now is missed.
+  stream->SetSnapshot(engine_->Tracks(), engine_->Now());
+  stream->MaybeWrite(absl::Now());
+  return stream;
+}
+
+// ------------------------------------------------------------ Operators
+
+grpc::ServerUnaryReactor* TrackerService::CreateOperator(grpc::CallbackServerContext* ctx,
+                                                         const v1::CreateOperatorRequest* req,
+                                                         v1::Operator* resp) {
+  absl::Status s = identity::ValidateOperatorId(req->operator_id(), "operator_id");
+  if (!s.ok()) return Reply(ctx, ToGrpc(s));
+  const std::string& display = req->operator_().display_name();
+  const size_t characters = Utf8Length(display);
+  if (characters == 0 || characters > 128) {
+    return Reply(ctx, Invalid(absl::StrCat("operator.display_name: must be 1-128 characters, got ",
+                                           characters)));
+  }
+  identity::OperatorRecord record{req->operator_id(), display, absl::Now(), 0, 0};
+  s = operators_->Create(record);
+  if (!s.ok()) return Reply(ctx, ToGrpc(s));
+  ToProto(record, resp);
+  return Reply(ctx, grpc::Status::OK);
+}
+
+grpc::ServerUnaryReactor* TrackerService::GetOperator(grpc::CallbackServerContext* ctx,
+                                                      const v1::GetOperatorRequest* req,
+                                                      v1::Operator* resp) {
+  auto id = identity::ParseOperatorName(req->name(), "name");
+  if (!id.ok()) return Reply(ctx, ToGrpc(id.status()));
+  auto record = operators_->Get(*id);
+  if (!record.ok()) return Reply(ctx, ToGrpc(record.status()));
+  ToProto(*record, resp);
+  return Reply(ctx, grpc::Status::OK);
+}
+
+grpc::ServerUnaryReactor* TrackerService::ListOperators(grpc::CallbackServerContext* ctx,
+                                                        const v1::ListOperatorsRequest* req,
+                                                        v1::ListOperatorsResponse* resp) {
+  if (req->page_size() < 0 || req->page_size() > kMaxPageSize) {
+    return Reply(ctx, Invalid(absl::StrCat("page_size: must be 0-", kMaxPageSize, ", got ",
+                                           req->page_size())));
+  }
+  // The page token is the last id of the previous page.
+  std::string after;
+  if (!req->page_token().empty()) {
+    absl::Status s = identity::ValidateOperatorId(req->page_token(), "page_token");
+    if (!s.ok()) return Reply(ctx, Invalid("page_token: not a token from a previous response"));
+    after = req->page_token();
+  }
+  const int limit = req->page_size() == 0 ? kDefaultPageSize : req->page_size();
+  auto records = operators_->List(after, limit + 1);
+  const bool more = static_cast<int>(records.size()) > limit;
+  if (more) records.resize(limit);
+  for (const auto& r : records) ToProto(r, resp->add_operators());
+  if (more) resp->set_next_page_token(records.back().id);
+  return Reply(ctx, grpc::Status::OK);
+}
+
+grpc::ServerUnaryReactor* TrackerService::DeleteOperator(grpc::CallbackServerContext* ctx,
+                                                         const v1::DeleteOperatorRequest* req,
+                                                         google::protobuf::Empty*) {
+  auto id = identity::ParseOperatorName(req->name(), "name");
+  if (!id.ok()) return Reply(ctx, ToGrpc(id.status()));
+  absl::Status s = operators_->Delete(*id);
+  if (!s.ok()) return Reply(ctx, ToGrpc(s));
+  // Never keep following someone whose record is gone.
+  if (engine_->target() == req->name()) engine_->SetTarget("");
+  return Reply(ctx, grpc::Status::OK);
+}
+
+// ------------------------------------------------------------ Tracks and target
+
+grpc::ServerUnaryReactor* TrackerService::ListTracks(grpc::CallbackServerContext* ctx,
+                                                     const v1::ListTracksRequest*,
+                                                     v1::ListTracksResponse* resp) {
+  for (const TrackEstimate& t : engine_->Tracks()) protoconv::ToProto(t, resp->add_tracks());
+  *resp->mutable_measurement_time() = protoconv::ToProto(engine_->Now());
+  return Reply(ctx, grpc::Status::OK);
+}
+
+v1::Target TrackerService::CurrentTarget() const {
+  v1::Target t;
+  t.set_operator_(engine_->target());
+  if (t.operator_().empty()) {
+    t.set_state(v1::TARGET_STATE_NO_TARGET);
+  } else if (auto last = engine_->last_target(); last && last->operator_name == t.operator_()) {
+    t.set_state(protoconv::ToProto(last->state));
+  } else {
+    t.set_state(v1::TARGET_STATE_LOST);
+  }
+  return t;
+}
+
+grpc::ServerUnaryReactor* TrackerService::SetTarget(grpc::CallbackServerContext* ctx,
+                                                    const v1::SetTargetRequest* req,
+                                                    v1::Target* resp) {
+  auto id = identity::ParseOperatorName(req->operator_(), "operator");
+  if (!id.ok()) return Reply(ctx, ToGrpc(id.status()));
+  auto record = operators_->Get(*id);
+  if (!record.ok()) return Reply(ctx, ToGrpc(record.status()));
+  engine_->SetTarget(req->operator_());
+  *resp = CurrentTarget();
+  return Reply(ctx, grpc::Status::OK);
+}
+
+grpc::ServerUnaryReactor* TrackerService::GetTarget(grpc::CallbackServerContext* ctx,
+                                                    const v1::GetTargetRequest*, v1::Target* resp) {
+  *resp = CurrentTarget();
+  return Reply(ctx, grpc::Status::OK);
+}
+
+grpc::ServerUnaryReactor* TrackerService::ClearTarget(grpc::CallbackServerContext* ctx,
+                                                      const v1::ClearTargetRequest*,
+                                                      v1::Target* resp) {
+  engine_->SetTarget("");
+  *resp = CurrentTarget();
+  return Reply(ctx, grpc::Status::OK);
+}
+
+// ------------------------------------------------------------ Odometry
+
+namespace {
+
+class OdometryReader final : public grpc::ServerReadReactor<v1::OdometrySample> {
+ public:
+  OdometryReader(Engine* engine, v1::PublishOdometryResponse* resp)
+      : engine_(engine), resp_(resp) {
+    StartRead(&sample_);
+  }
+
+  void OnReadDone(bool ok) override {
+    if (!ok) {  // the client half-closed: done
+      resp_->set_accepted(accepted_);
+      Finish(grpc::Status::OK);
+      return;
+    }
+    absl::Status s = Validate();
+    if (!s.ok()) {
+      Finish(ToGrpc(s));
+      return;
+    }
+    Odometry o;
+    o.capture_time = protoconv::FromProto(sample_.time());
+    o.p_OR = {sample_.position_m().x(), sample_.position_m().y()};
+    o.yaw_rad = sample_.yaw_rad();
+    o.v_R = {sample_.velocity_mps().x(), sample_.velocity_mps().y()};
+    o.yaw_rate_radps = sample_.yaw_rate_radps();
+    engine_->PushOdometry(o);
+    ++accepted_;
+    StartRead(&sample_);
+  }
+
+  void OnDone() override { delete this; }
+
+ private:
+  absl::Status Validate() const {
+    const std::string where = absl::StrCat("sample ", accepted_, ": ");
+    if (!sample_.has_time() || (sample_.time().seconds() == 0 && sample_.time().nanos() == 0)) {
+      return absl::InvalidArgumentError(where + "time: required");
+    }
+    if (sample_.time().nanos() < 0 || sample_.time().nanos() > 999999999) {
+      return absl::InvalidArgumentError(where + "time.nanos: must be 0-999999999");
+    }
+    const std::pair<const char*, double> fields[] = {
+        {"position_m.x", sample_.position_m().x()}, {"position_m.y", sample_.position_m().y()},
+        {"yaw_rad", sample_.yaw_rad()},           {"velocity_mps.x", sample_.velocity_mps().x()},
+        {"velocity_mps.y", sample_.velocity_mps().y()},
+        {"yaw_rate_radps", sample_.yaw_rate_radps()}};
+    for (const auto& [name, value] : fields) {
+      if (!std::isfinite(value)) {
+        return absl::InvalidArgumentError(absl::StrCat(where, name, ": must be finite"));
+      }
+    }
+    return absl::OkStatus();
+  }
+
+  Engine* engine_;
+  v1::PublishOdometryResponse* resp_;
+  v1::OdometrySample sample_;
+  uint64_t accepted_ = 0;
+};
+
+v1::SensorStatus::State SensorState(const SensorStatusSnapshot& s, absl::Time now) {
+  if (!s.counters.last_capture_time || now - *s.counters.last_capture_time > absl::Seconds(3)) {
+    return v1::SensorStatus::STATE_DISCONNECTED;
+  }
+  if (now - *s.counters.last_capture_time > absl::Seconds(1)) return v1::SensorStatus::STATE_DEGRADED;
+  return v1::SensorStatus::STATE_STREAMING;
+}
+
+}  // namespace
+
+grpc::ServerReadReactor<v1::OdometrySample>* TrackerService::PublishOdometry(
+    grpc::CallbackServerContext* ctx, v1::PublishOdometryResponse* resp) {
+  return new OdometryReader(engine_, resp);
+}
+
+grpc::ServerUnaryReactor* TrackerService::GetSystemStatus(grpc::CallbackServerContext* ctx,
+                                                          const v1::GetSystemStatusRequest*,
+                                                          v1::SystemStatus* resp) {
+  const EngineStatus status = engine_->Status();
+  const absl::Time now = engine_->Now();
+  resp->set_version(options_.version);
+  resp->set_source(status.source);
+  *resp->mutable_start_time() = protoconv::ToProto(status.start_time);
+  for (const SensorStatusSnapshot& s : status.sensors) {
+    auto* p = resp->add_sensors();
+    p->set_id(s.id);
+    p->set_state(SensorState(s, now));
+    p->set_rate_hz(p->state() == v1::SensorStatus::STATE_DISCONNECTED ? 0.0 : s.rate_hz);
+    p->set_measurements(s.counters.measurements);
+    p->set_errors(s.counters.errors);
+    p->set_rejected(s.counters.rejected);
+    if (s.counters.last_capture_time) {
+      *p->mutable_last_measurement_time() = protoconv::ToProto(*s.counters.last_capture_time);
+    }
+    if (s.counters.obstructed > 0) {
+      p->set_detail(absl::StrCat(s.counters.obstructed, " obstructed ranges"));
+    }
+  }
+  resp->set_fusion_rejections(status.fusion_rejections);
+  {
+    absl::MutexLock lock(&mu_);
+    resp->set_poses_published(poses_published_);
+    resp->set_subscribers(streams_);
+  }
+  return Reply(ctx, grpc::Status::OK);
+}
+
+}  // namespace tether::service

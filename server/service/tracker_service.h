@@ -1,0 +1,104 @@
+#pragma once
+// tether.v1.Tracker on gRPC's callback API: no thread per stream.
+//
+// Publication: every StreamTargetPose subscriber has one slot holding the
+// newest pose and at most one write in flight. The engine thread converts each
+// estimate to a message once and offers it to every slot; a slot whose write
+// is still in flight just replaces its pending message, so a slow or stalled
+// subscriber sees sequence gaps, never a growing queue, and never delays the
+// engine or other subscribers. StreamTracks works the same way, conflating
+// per track.
+//
+// Thread-safe: RPC handlers run on gRPC threads, observer calls on the engine
+// thread.
+
+#include <memory>
+#include <set>
+#include <string>
+
+#include "absl/synchronization/mutex.h"
+#include "server/engine/engine.h"
+#include "server/identity/operator_store.h"
+#include "tether/v1/tracker.grpc.pb.h"
+
+namespace tether::service {
+
+struct ServiceOptions {
+  int max_streams = 256;
+  std::string version = TETHER_VERSION;
+  absl::Duration heartbeat = absl::Seconds(1);
+};
+
+class PoseStream;
+class TracksStream;
+
+class TrackerService final : public v1::Tracker::CallbackService, public EngineObserver {
+ public:
+  TrackerService(Engine* engine, identity::OperatorStoreInterface* operators,
+                 ServiceOptions options);
+  ~TrackerService() override;
+
+  // Ends every open stream with UNAVAILABLE and refuses new ones (shutdown).
+  void FinishAllStreams();
+  int stream_count() const;
+
+  // EngineObserver (engine thread).
+  void OnTarget(const TargetEstimate& estimate) override;
+  void OnTrackChanges(const std::vector<TrackEstimate>& changes) override;
+  void OnTick(absl::Time now) override;
+
+  // tether.v1.Tracker
+  grpc::ServerUnaryReactor* CreateOperator(grpc::CallbackServerContext* ctx,
+                                           const v1::CreateOperatorRequest* req,
+                                           v1::Operator* resp) override;
+  grpc::ServerUnaryReactor* GetOperator(grpc::CallbackServerContext* ctx,
+                                        const v1::GetOperatorRequest* req,
+                                        v1::Operator* resp) override;
+  grpc::ServerUnaryReactor* ListOperators(grpc::CallbackServerContext* ctx,
+                                          const v1::ListOperatorsRequest* req,
+                                          v1::ListOperatorsResponse* resp) override;
+  grpc::ServerUnaryReactor* DeleteOperator(grpc::CallbackServerContext* ctx,
+                                           const v1::DeleteOperatorRequest* req,
+                                           google::protobuf::Empty* resp) override;
+  grpc::ServerUnaryReactor* ListTracks(grpc::CallbackServerContext* ctx,
+                                       const v1::ListTracksRequest* req,
+                                       v1::ListTracksResponse* resp) override;
+  grpc::ServerWriteReactor<v1::StreamTracksResponse>* StreamTracks(
+      grpc::CallbackServerContext* ctx, const v1::StreamTracksRequest* req) override;
+  grpc::ServerUnaryReactor* SetTarget(grpc::CallbackServerContext* ctx,
+                                      const v1::SetTargetRequest* req, v1::Target* resp) override;
+  grpc::ServerUnaryReactor* GetTarget(grpc::CallbackServerContext* ctx,
+                                      const v1::GetTargetRequest* req, v1::Target* resp) override;
+  grpc::ServerUnaryReactor* ClearTarget(grpc::CallbackServerContext* ctx,
+                                        const v1::ClearTargetRequest* req,
+                                        v1::Target* resp) override;
+  grpc::ServerWriteReactor<v1::TargetPose>* StreamTargetPose(
+      grpc::CallbackServerContext* ctx, const v1::StreamTargetPoseRequest* req) override;
+  grpc::ServerReadReactor<v1::OdometrySample>* PublishOdometry(
+      grpc::CallbackServerContext* ctx, v1::PublishOdometryResponse* resp) override;
+  grpc::ServerUnaryReactor* GetSystemStatus(grpc::CallbackServerContext* ctx,
+                                            const v1::GetSystemStatusRequest* req,
+                                            v1::SystemStatus* resp) override;
+
+ private:
+  friend class PoseStream;
+  friend class TracksStream;
+  // Reserves a stream slot, or RESOURCE_EXHAUSTED / UNAVAILABLE.
+  grpc::Status AdmitStream();
+  void RemovePoseStream(PoseStream* s);
+  void RemoveTracksStream(TracksStream* s);
+  v1::Target CurrentTarget() const;
+
+  Engine* engine_;
+  identity::OperatorStoreInterface* operators_;
+  const ServiceOptions options_;
+
+  mutable absl::Mutex mu_;
+  bool shutting_down_ ABSL_GUARDED_BY(mu_) = false;
+  int streams_ ABSL_GUARDED_BY(mu_) = 0;  // admitted, not yet done
+  std::set<PoseStream*> pose_streams_ ABSL_GUARDED_BY(mu_);
+  std::set<TracksStream*> tracks_streams_ ABSL_GUARDED_BY(mu_);
+  uint64_t poses_published_ ABSL_GUARDED_BY(mu_) = 0;
+};
+
+}  // namespace tether::service
