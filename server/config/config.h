@@ -5,9 +5,11 @@
 // the key path, all problems at once.
 // Thread-compatible; no global state.
 
+#include <cstdint>
 #include <string>
 #include <vector>
 
+#include "Eigen/Geometry"
 #include "absl/status/statusor.h"
 #include "absl/time/time.h"
 #include "server/models/camera.h"
@@ -44,10 +46,32 @@ struct FusionConfig {
   absl::Duration max_pairing_gap = absl::Milliseconds(150);
 };
 
+// The UWB board's serial port (source: serial).
+struct SerialConfig {
+  std::string device = "/dev/ttyACM0";
+  int baud = 115200;
+};
+
+// The camera's mounting pose as written in the configuration file: where the
+// optical centre is in R and how the camera is turned relative to the default
+// forward-looking pose (CameraConfig::DefaultCameraPose()). Angles in degrees,
+// applied as yaw (about z_R, + turns left), then pitch (about the turned y axis,
+// + tilts the optical axis down), then roll (about the optical axis):
+//   X_RC = [Rz(yaw) Ry(pitch) Rx(roll) | (x_m, y_m, z_m)] * DefaultCameraPose().
+// All zeros gives DefaultCameraPose().
+struct CameraPose {
+  double x_m = 0.0, y_m = 0.0, z_m = 0.0;
+  double roll_deg = 0.0, pitch_deg = 0.0, yaw_deg = 0.0;
+};
+Eigen::Isometry3d CameraPoseToX_RC(const CameraPose& pose);
+// Inverse of CameraPoseToX_RC (pitch in [-90, 90] degrees).
+CameraPose CameraPoseFromX_RC(const Eigen::Isometry3d& X_RC);
+
 struct TetherConfig {
   std::string source_file;  // where it came from ("" = built-in defaults)
   SourceKind source = SourceKind::kSimulator;
   std::string replay_file;  // source: replay
+  SerialConfig serial;      // source: serial
   models::UwbConfig uwb = models::UwbConfig::PaperDefault();
   models::CameraConfig camera = models::CameraConfig::PaperDefault();
   FusionConfig fusion;
@@ -67,13 +91,20 @@ struct ConfigProblem {
   std::string message;  // e.g. "must be > 0, got -0.1"
 };
 
+// "FILE:LINE:COL: PATH: MESSAGE"; the ":LINE:COL" part is left out when the line
+// is unknown and the "PATH: " part when the problem concerns the whole file
+// (a syntax error, a top level that is not a mapping).
+std::string FormatProblem(const ConfigProblem& problem, const std::string& file_name);
+
 // Parses YAML text. On failure returns InvalidArgument whose message lists every
 // problem, one per line, as "FILE:LINE:COL: PATH: MESSAGE".
 absl::StatusOr<TetherConfig> ParseConfig(const std::string& yaml_text,
                                          const std::string& file_name = "<config>");
 absl::StatusOr<TetherConfig> LoadConfigFile(const std::string& path);
 
-// Lower-level variant for tests: every problem, unformatted.
+// Lower-level variant for tests: every problem, unformatted, sorted by position
+// (problems without a line last). `out` receives the defaults overlaid with every
+// value that could be read, also when there are problems. `out` may be null.
 std::vector<ConfigProblem> ValidateConfig(const std::string& yaml_text, TetherConfig* out);
 
 }  // namespace tether::config

@@ -1,0 +1,789 @@
+// Configuration reader: walks the YAML tree once against a fixed schema,
+// collecting every problem with its line, column and key path.
+//
+// yaml-cpp reports syntax errors by throwing; the throws are caught here and
+// never leave this file.
+
+#include "server/config/config.h"
+
+#include <algorithm>
+#include <cerrno>
+#include <cmath>
+#include <cstring>
+#include <fstream>
+#include <functional>
+#include <limits>
+#include <map>
+#include <optional>
+#include <set>
+#include <sstream>
+#include <tuple>
+#include <type_traits>
+#include <utility>
+
+#include "absl/status/status.h"
+#include "absl/strings/numbers.h"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_join.h"
+#include "yaml-cpp/yaml.h"
+
+namespace tether::config {
+
+TetherConfig DefaultConfig() { return TetherConfig{}; }
+
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+constexpr double kDegToRad = kPi / 180.0;
+
+// ---------------------------------------------------------------------------
+// Problem collection.
+
+class Context {
+ public:
+  explicit Context(std::vector<ConfigProblem>* problems) : problems_(problems) {}
+
+  void Add(const YAML::Mark& mark, const std::string& path, std::string message) {
+    ConfigProblem p;
+    if (!mark.is_null() && mark.line >= 0) {
+      p.line = mark.line + 1;
+      p.column = mark.column + 1;
+    }
+    p.path = path;
+    p.message = std::move(message);
+    problems_->push_back(std::move(p));
+  }
+
+  // Where the value at `path` was written (null mark when it was not given).
+  void Remember(const std::string& path, const YAML::Mark& mark) { marks_[path] = mark; }
+  bool Given(const std::string& path) const { return marks_.count(path) > 0; }
+  YAML::Mark MarkOf(const std::string& path) const {
+    auto it = marks_.find(path);
+    return it == marks_.end() ? YAML::Mark::null_mark() : it->second;
+  }
+  // The mark of `path`, else of its closest given ancestor.
+  YAML::Mark NearestMark(std::string path) const {
+    while (true) {
+      auto it = marks_.find(path);
+      if (it != marks_.end()) return it->second;
+      if (path.empty()) return YAML::Mark::null_mark();
+      const size_t cut = path.find_last_of(".[");
+      path = cut == std::string::npos ? "" : path.substr(0, cut);
+    }
+  }
+
+ private:
+  std::vector<ConfigProblem>* problems_;
+  std::map<std::string, YAML::Mark> marks_;
+};
+
+std::string Join(const std::string& path, const std::string& key) {
+  return path.empty() ? key : absl::StrCat(path, ".", key);
+}
+std::string Index(const std::string& path, size_t i) { return absl::StrCat(path, "[", i, "]"); }
+
+// A short description of a node for "expected X, got Y" messages.
+std::string Describe(const YAML::Node& node) {
+  switch (node.Type()) {
+    case YAML::NodeType::Null:
+      return "null";
+    case YAML::NodeType::Scalar: {
+      std::string text = node.Scalar();
+      if (text.size() > 40) text = text.substr(0, 37) + "...";
+      return absl::StrCat("\"", text, "\"");
+    }
+    case YAML::NodeType::Sequence:
+      return "a sequence";
+    case YAML::NodeType::Map:
+      return "a mapping";
+    case YAML::NodeType::Undefined:
+      break;
+  }
+  return "nothing";
+}
+
+// A scalar written with quotes ('1.5' or "1.5") is a string, not a number.
+bool IsPlainScalar(const YAML::Node& node) { return node.IsScalar() && node.Tag() != "!"; }
+
+size_t EditDistance(const std::string& a, const std::string& b) {
+  std::vector<size_t> row(b.size() + 1);
+  for (size_t j = 0; j <= b.size(); ++j) row[j] = j;
+  for (size_t i = 1; i <= a.size(); ++i) {
+    size_t diagonal = row[0];
+    row[0] = i;
+    for (size_t j = 1; j <= b.size(); ++j) {
+      const size_t above = row[j];
+      const size_t substitution = diagonal + (a[i - 1] == b[j - 1] ? 0 : 1);
+      row[j] = std::min({row[j] + 1, row[j - 1] + 1, substitution});
+      diagonal = above;
+    }
+  }
+  return row[b.size()];
+}
+
+// ---------------------------------------------------------------------------
+// Value readers.
+
+// An allowed interval for a number.
+struct Range {
+  std::optional<double> lo, hi;
+  bool lo_open = false, hi_open = false;
+
+  static Range Any() { return {}; }
+  static Range Positive() { return {0.0, std::nullopt, true, false}; }
+  static Range NonNegative() { return {0.0, std::nullopt, false, false}; }
+  static Range AtLeast(double lo) { return {lo, std::nullopt, false, false}; }
+  static Range Open(double lo, double hi) { return {lo, hi, true, true}; }
+  static Range Closed(double lo, double hi) { return {lo, hi, false, false}; }
+
+  // Empty when `v` is allowed, else "must be ..., got v".
+  std::string Check(double v) const {
+    const bool lo_ok = !lo || (lo_open ? v > *lo : v >= *lo);
+    const bool hi_ok = !hi || (hi_open ? v < *hi : v <= *hi);
+    if (lo_ok && hi_ok) return "";
+    if (lo && hi) {
+      return absl::StrCat("must be in ", lo_open ? "(" : "[", *lo, ", ", *hi, hi_open ? ")" : "]",
+                          ", got ", v);
+    }
+    if (lo) return absl::StrCat("must be ", lo_open ? "> " : ">= ", *lo, ", got ", v);
+    return absl::StrCat("must be ", hi_open ? "< " : "<= ", *hi, ", got ", v);
+  }
+};
+
+bool ReadDouble(Context& ctx, const YAML::Node& node, const std::string& path, double* out) {
+  if (!IsPlainScalar(node)) {
+    ctx.Add(node.Mark(), path,
+            absl::StrCat("expected a number, got ", node.IsScalar() ? "the string " : "",
+                         Describe(node)));
+    return false;
+  }
+  double value = 0.0;
+  if (!absl::SimpleAtod(node.Scalar(), &value)) {
+    // YAML spells infinities and NaN as .inf / .nan.
+    if (!YAML::convert<double>::decode(node, value)) {
+      ctx.Add(node.Mark(), path, absl::StrCat("expected a number, got ", Describe(node)));
+      return false;
+    }
+  }
+  if (!std::isfinite(value)) {
+    ctx.Add(node.Mark(), path, absl::StrCat("must be a finite number, got ", Describe(node)));
+    return false;
+  }
+  *out = value;
+  return true;
+}
+
+template <typename Int>
+bool ReadInteger(Context& ctx, const YAML::Node& node, const std::string& path, Int* out) {
+  Int value{};
+  if (!IsPlainScalar(node) || !absl::SimpleAtoi(node.Scalar(), &value)) {
+    double as_double = 0.0;
+    if (IsPlainScalar(node) && absl::SimpleAtod(node.Scalar(), &as_double) &&
+        std::isfinite(as_double) && as_double == std::floor(as_double) &&
+        !(std::is_unsigned<Int>::value && as_double < 0)) {
+      ctx.Add(node.Mark(), path,
+              absl::StrCat("must be in [", std::numeric_limits<Int>::min(), ", ",
+                           std::numeric_limits<Int>::max(), "], got ", node.Scalar()));
+      return false;
+    }
+    ctx.Add(
+        node.Mark(), path,
+        absl::StrCat("expected an integer", std::is_unsigned<Int>::value ? " >= 0" : "", ", got ",
+                     node.IsScalar() && !IsPlainScalar(node) ? "the string " : "", Describe(node)));
+    return false;
+  }
+  *out = value;
+  return true;
+}
+
+bool CheckRange(Context& ctx, const YAML::Node& node, const std::string& path, double value,
+                const Range& range) {
+  const std::string message = range.Check(value);
+  if (message.empty()) return true;
+  ctx.Add(node.Mark(), path, message);
+  return false;
+}
+
+// A handler reads one key's value; `path` is the key's full path.
+using Handler = std::function<void(const YAML::Node& value, const std::string& path)>;
+
+struct Field {
+  std::string key;
+  Handler handle;
+  bool required = false;
+};
+
+Handler Number(Context& ctx, double* out, Range range = Range::Any()) {
+  return [&ctx, out, range](const YAML::Node& node, const std::string& path) {
+    double v = 0.0;
+    if (ReadDouble(ctx, node, path, &v) && CheckRange(ctx, node, path, v, range)) *out = v;
+  };
+}
+
+// A number that may also be null (written as `~`, `null` or nothing) = not set.
+Handler OptionalNumber(Context& ctx, std::optional<double>* out, Range range = Range::Any()) {
+  return [&ctx, out, range](const YAML::Node& node, const std::string& path) {
+    if (node.IsNull()) {
+      *out = std::nullopt;
+      return;
+    }
+    double v = 0.0;
+    if (ReadDouble(ctx, node, path, &v) && CheckRange(ctx, node, path, v, range)) *out = v;
+  };
+}
+
+// A number in `unit_seconds` units stored as a Duration.
+Handler DurationIn(Context& ctx, absl::Duration* out, absl::Duration unit, Range range) {
+  return [&ctx, out, unit, range](const YAML::Node& node, const std::string& path) {
+    double v = 0.0;
+    if (ReadDouble(ctx, node, path, &v) && CheckRange(ctx, node, path, v, range)) {
+      *out = v * unit;
+    }
+  };
+}
+
+template <typename Int>
+Handler Integer(Context& ctx, Int* out, Range range = Range::Any()) {
+  return [&ctx, out, range](const YAML::Node& node, const std::string& path) {
+    Int v{};
+    if (ReadInteger(ctx, node, path, &v) &&
+        CheckRange(ctx, node, path, static_cast<double>(v), range)) {
+      *out = v;
+    }
+  };
+}
+
+Handler String(Context& ctx, std::string* out, bool allow_empty) {
+  return [&ctx, out, allow_empty](const YAML::Node& node, const std::string& path) {
+    if (node.IsNull() && allow_empty) {
+      out->clear();
+      return;
+    }
+    if (!node.IsScalar()) {
+      ctx.Add(node.Mark(), path, absl::StrCat("expected a string, got ", Describe(node)));
+      return;
+    }
+    if (node.Scalar().empty() && !allow_empty) {
+      ctx.Add(node.Mark(), path, "must not be empty");
+      return;
+    }
+    *out = node.Scalar();
+  };
+}
+
+template <typename E>
+Handler Enum(Context& ctx, E* out, std::vector<std::pair<std::string, E>> values) {
+  return [&ctx, out, values](const YAML::Node& node, const std::string& path) {
+    std::vector<std::string> names;
+    for (const auto& [name, value] : values) {
+      if (node.IsScalar() && node.Scalar() == name) {
+        *out = value;
+        return;
+      }
+      names.push_back(name);
+    }
+    ctx.Add(node.Mark(), path,
+            absl::StrCat("expected one of ", absl::StrJoin(names, ", "), "; got ", Describe(node)));
+  };
+}
+
+std::string UnknownKeyMessage(const std::string& key, const std::vector<Field>& fields) {
+  std::string best;
+  size_t best_distance = std::numeric_limits<size_t>::max();
+  std::vector<std::string> known;
+  for (const Field& f : fields) {
+    known.push_back(f.key);
+    const size_t d = EditDistance(key, f.key);
+    if (d < best_distance) {
+      best_distance = d;
+      best = f.key;
+    }
+  }
+  const size_t limit = std::max<size_t>(2, std::min(key.size(), best.size()) / 3);
+  if (!best.empty() && best_distance <= limit && best_distance < key.size()) {
+    return absl::StrCat("unknown key \"", key, "\"; did you mean \"", best, "\"?");
+  }
+  return absl::StrCat("unknown key \"", key, "\"; known keys here: ", absl::StrJoin(known, ", "));
+}
+
+// Reads a mapping against `fields`: unknown keys (with a suggestion), duplicate
+// keys and missing required keys are problems. A null node (a key written
+// with nothing after it) counts as an empty mapping. Returns false when `node`
+// is not a mapping.
+bool ReadMap(Context& ctx, const YAML::Node& node, const std::string& path,
+             const std::vector<Field>& fields) {
+  std::set<std::string> seen;
+  if (!node.IsNull()) {
+    if (!node.IsMap()) {
+      ctx.Add(node.Mark(), path, absl::StrCat("expected a mapping, got ", Describe(node)));
+      return false;
+    }
+    for (auto it = node.begin(); it != node.end(); ++it) {
+      const YAML::Node key = it->first;
+      const YAML::Node value = it->second;
+      if (!key.IsScalar()) {
+        ctx.Add(key.Mark(), path, absl::StrCat("expected a plain key, got ", Describe(key)));
+        continue;
+      }
+      const std::string& name = key.Scalar();
+      const std::string child = Join(path, name);
+      auto field = std::find_if(fields.begin(), fields.end(),
+                                [&name](const Field& f) { return f.key == name; });
+      if (field == fields.end()) {
+        ctx.Add(key.Mark(), child, UnknownKeyMessage(name, fields));
+        continue;
+      }
+      if (!seen.insert(name).second) {
+        ctx.Add(key.Mark(), child, "duplicate key (already given above)");
+        continue;
+      }
+      ctx.Remember(child, value.Mark());
+      field->handle(value, child);
+    }
+  }
+  for (const Field& f : fields) {
+    if (f.required && seen.count(f.key) == 0) {
+      ctx.Add(node.Mark(), Join(path, f.key), absl::StrCat("missing required key \"", f.key, "\""));
+    }
+  }
+  return true;
+}
+
+// Calls `element` for each item of a sequence; false if `node` is not one.
+bool ReadSequence(Context& ctx, const YAML::Node& node, const std::string& path,
+                  const std::function<void(const YAML::Node&, const std::string&)>& element) {
+  if (!node.IsSequence()) {
+    ctx.Add(node.Mark(), path, absl::StrCat("expected a sequence, got ", Describe(node)));
+    return false;
+  }
+  for (size_t i = 0; i < node.size(); ++i) {
+    const std::string child = Index(path, i);
+    ctx.Remember(child, node[i].Mark());
+    element(node[i], child);
+  }
+  return true;
+}
+
+// ---------------------------------------------------------------------------
+// Sections.
+
+void ReadOffset(Context& ctx, const YAML::Node& node, const std::string& path,
+                models::RangeOffsetModel* out) {
+  models::RangeOffsetModel offset;
+  ReadMap(ctx, node, path,
+          {{"polynomial",
+            [&](const YAML::Node& n, const std::string& p) {
+              ReadSequence(ctx, n, p, [&](const YAML::Node& c, const std::string& cp) {
+                double v = 0.0;
+                if (ReadDouble(ctx, c, cp, &v)) offset.polynomial.push_back(v);
+              });
+            }},
+           {"table", [&](const YAML::Node& n, const std::string& p) {
+              ReadSequence(ctx, n, p, [&](const YAML::Node& row, const std::string& rp) {
+                if (!row.IsSequence() || row.size() != 2) {
+                  ctx.Add(row.Mark(), rp,
+                          absl::StrCat("expected a pair [measured_distance_m, offset_m], got ",
+                                       row.IsSequence() ? absl::StrCat("a sequence of ", row.size())
+                                                        : Describe(row)));
+                  return;
+                }
+                double d = 0.0, off = 0.0;
+                const bool ok_d = ReadDouble(ctx, row[0], Index(rp, 0), &d) &&
+                                  CheckRange(ctx, row[0], Index(rp, 0), d, Range::NonNegative());
+                const bool ok_off = ReadDouble(ctx, row[1], Index(rp, 1), &off);
+                if (!ok_d || !ok_off) return;
+                if (!offset.table.empty() && d <= offset.table.back().first) {
+                  ctx.Add(row[0].Mark(), Index(rp, 0),
+                          absl::StrCat("table rows must be sorted by strictly increasing "
+                                       "distance; ",
+                                       d, " follows ", offset.table.back().first));
+                  return;
+                }
+                offset.table.emplace_back(d, off);
+              });
+            }}});
+  if (ctx.Given(Join(path, "polynomial")) && ctx.Given(Join(path, "table"))) {
+    ctx.Add(ctx.MarkOf(Join(path, "table")), Join(path, "table"),
+            "give either polynomial or table, not both");
+  }
+  *out = std::move(offset);
+}
+
+void ReadAnchor(Context& ctx, const YAML::Node& node, const std::string& path,
+                models::UwbAnchor* out) {
+  ReadMap(ctx, node, path,
+          {{"id", String(ctx, &out->id, /*allow_empty=*/false), true},
+           {"x_m", Number(ctx, &out->p_RA.x()), true},
+           {"y_m", Number(ctx, &out->p_RA.y()), true},
+           {"sigma_m", Number(ctx, &out->sigma_m, Range::Positive())},
+           {"offset", [&](const YAML::Node& n, const std::string& p) {
+              ReadOffset(ctx, n, p, &out->offset);
+            }}});
+}
+
+void ReadUwb(Context& ctx, const YAML::Node& node, const std::string& path,
+             models::UwbConfig* out) {
+  std::optional<double> spacing_m;
+  std::vector<models::UwbAnchor> anchors;
+  bool anchors_readable = false;  // `anchors` was a sequence
+  models::ObstructionRule& rule = out->obstruction;
+  ReadMap(ctx, node, path,
+          {{"baseline_sigma_m", Number(ctx, &out->baseline_sigma_m, Range::NonNegative())},
+           {"infeasibility_tolerance_sigma",
+            Number(ctx, &out->infeasibility_tolerance_sigma, Range::NonNegative())},
+           {"spacing_m", OptionalNumber(ctx, &spacing_m, Range::Positive())},
+           {"anchors",
+            [&](const YAML::Node& n, const std::string& p) {
+              anchors_readable =
+                  ReadSequence(ctx, n, p, [&](const YAML::Node& a, const std::string& ap) {
+                    anchors.emplace_back();
+                    ReadAnchor(ctx, a, ap, &anchors.back());
+                  });
+            }},
+           {"obstruction", [&](const YAML::Node& n, const std::string& p) {
+              ReadMap(ctx, n, p,
+                      {{"max_power_gap_db",
+                        OptionalNumber(ctx, &rule.max_power_gap_db, Range::NonNegative())},
+                       {"min_first_path_power_dbm",
+                        OptionalNumber(ctx, &rule.min_first_path_power_dbm)},
+                       {"max_cir_rise_time_ns",
+                        OptionalNumber(ctx, &rule.max_cir_rise_time_ns, Range::Positive())},
+                       {"policy", Enum(ctx, &rule.policy,
+                                       {{"drop", models::ObstructionPolicy::kDrop},
+                                        {"inflate", models::ObstructionPolicy::kInflate}})},
+                       {"inflate_factor", Number(ctx, &rule.inflate_factor, Range::AtLeast(1.0))}});
+            }}});
+
+  const std::string anchors_path = Join(path, "anchors");
+  const std::string spacing_path = Join(path, "spacing_m");
+  if (ctx.Given(anchors_path)) {
+    if (ctx.Given(spacing_path)) {
+      ctx.Add(ctx.MarkOf(spacing_path), spacing_path, "give either anchors or spacing_m, not both");
+    }
+    if (!anchors_readable) return;  // reported; keep the default anchors
+    if (anchors.size() < 2) {
+      ctx.Add(ctx.MarkOf(anchors_path), anchors_path,
+              absl::StrCat("at least 2 anchors are required, got ", anchors.size()));
+    }
+    for (size_t j = 0; j < anchors.size(); ++j) {
+      for (size_t i = 0; i < j; ++i) {
+        if (!anchors[j].id.empty() && anchors[j].id == anchors[i].id) {
+          const std::string id_path = Join(Index(anchors_path, j), "id");
+          ctx.Add(ctx.NearestMark(id_path), id_path,
+                  absl::StrCat("duplicate anchor id \"", anchors[j].id, "\" (also ",
+                               Index(anchors_path, i), ")"));
+          break;
+        }
+      }
+      for (size_t i = 0; i < j; ++i) {
+        if ((anchors[j].p_RA - anchors[i].p_RA).norm() < 1e-3) {
+          ctx.Add(ctx.NearestMark(Index(anchors_path, j)), Index(anchors_path, j),
+                  absl::StrCat("coincides with ", Index(anchors_path, i),
+                               " (closer than 1 mm): the anchors must be apart"));
+          break;
+        }
+      }
+    }
+    out->anchors = std::move(anchors);
+  } else if (spacing_m) {
+    out->anchors = models::UwbConfig::PaperDefault(*spacing_m).anchors;
+  }
+}
+
+void ReadCamera(Context& ctx, const YAML::Node& node, const std::string& path,
+                models::CameraConfig* out) {
+  const models::Intrinsics defaults = out->intrinsics;
+  std::optional<int> width, height;
+  std::optional<double> hfov_deg, vfov_deg, fx, fy, cx, cy;
+  models::Distortion distortion = defaults.distortion;
+  CameraPose pose = CameraPoseFromX_RC(out->X_RC);
+  // Reads into an optional without allowing null.
+  auto optional_number = [&ctx](std::optional<double>* o, Range range) -> Handler {
+    return [&ctx, o, range](const YAML::Node& n, const std::string& p) {
+      double v = 0.0;
+      if (ReadDouble(ctx, n, p, &v) && CheckRange(ctx, n, p, v, range)) *o = v;
+    };
+  };
+  auto optional_int = [&ctx](std::optional<int>* o, Range range) -> Handler {
+    return [&ctx, o, range](const YAML::Node& n, const std::string& p) {
+      int v = 0;
+      if (ReadInteger(ctx, n, p, &v) && CheckRange(ctx, n, p, v, range)) *o = v;
+    };
+  };
+  ReadMap(ctx, node, path,
+          {{"width", optional_int(&width, Range::AtLeast(1))},
+           {"height", optional_int(&height, Range::AtLeast(1))},
+           {"hfov_deg", optional_number(&hfov_deg, Range::Open(0, 180))},
+           {"vfov_deg", optional_number(&vfov_deg, Range::Open(0, 180))},
+           {"fx", optional_number(&fx, Range::Positive())},
+           {"fy", optional_number(&fy, Range::Positive())},
+           {"cx", optional_number(&cx, Range::Any())},
+           {"cy", optional_number(&cy, Range::Any())},
+           {"distortion",
+            [&](const YAML::Node& n, const std::string& p) {
+              ReadMap(ctx, n, p,
+                      {{"k1", Number(ctx, &distortion.k1)},
+                       {"k2", Number(ctx, &distortion.k2)},
+                       {"k3", Number(ctx, &distortion.k3)},
+                       {"p1", Number(ctx, &distortion.p1)},
+                       {"p2", Number(ctx, &distortion.p2)}});
+            }},
+           {"baseline_m", Number(ctx, &out->baseline_m, Range::Positive())},
+           {"sigma_disparity_px", Number(ctx, &out->sigma_disparity_px, Range::Positive())},
+           {"sigma_col_px", Number(ctx, &out->sigma_col_px, Range::Positive())},
+           {"sigma_row_px", Number(ctx, &out->sigma_row_px, Range::Positive())},
+           {"min_depth_m", Number(ctx, &out->min_depth_m, Range::Positive())},
+           {"max_depth_m", Number(ctx, &out->max_depth_m, Range::Positive())},
+           {"pose", [&](const YAML::Node& n, const std::string& p) {
+              ReadMap(ctx, n, p,
+                      {{"x_m", Number(ctx, &pose.x_m)},
+                       {"y_m", Number(ctx, &pose.y_m)},
+                       {"z_m", Number(ctx, &pose.z_m)},
+                       {"roll_deg", Number(ctx, &pose.roll_deg, Range::Closed(-180, 180))},
+                       {"pitch_deg", Number(ctx, &pose.pitch_deg, Range::Closed(-90, 90))},
+                       {"yaw_deg", Number(ctx, &pose.yaw_deg, Range::Closed(-180, 180))}});
+            }}});
+
+  // Intrinsics: from the field of view (eq. 14-15) or explicit focal lengths.
+  const bool fov_given = ctx.Given(Join(path, "hfov_deg")) || ctx.Given(Join(path, "vfov_deg"));
+  const bool focal_given = ctx.Given(Join(path, "fx")) || ctx.Given(Join(path, "fy")) ||
+                           ctx.Given(Join(path, "cx")) || ctx.Given(Join(path, "cy"));
+  const int w = width.value_or(defaults.width);
+  const int h = height.value_or(defaults.height);
+  if (fov_given && focal_given) {
+    const std::string key = ctx.Given(Join(path, "hfov_deg")) ? "hfov_deg" : "vfov_deg";
+    ctx.Add(ctx.MarkOf(Join(path, key)), Join(path, key),
+            "give the field of view (hfov_deg, vfov_deg) or the focal lengths "
+            "(fx, fy, cx, cy), not both");
+  }
+  if (focal_given && !fov_given) {
+    for (const char* key : {"fx", "fy"}) {
+      if (!ctx.Given(Join(path, key))) {
+        ctx.Add(ctx.NearestMark(path), Join(path, key),
+                absl::StrCat("missing required key \"", key, "\" (fx and fy go together)"));
+      }
+    }
+    models::Intrinsics k = defaults;
+    k.width = w;
+    k.height = h;
+    k.fx = fx.value_or(defaults.fx);
+    k.fy = fy.value_or(defaults.fy);
+    k.cx = cx.value_or(0.5 * w);
+    k.cy = cy.value_or(0.5 * h);
+    if (cx && !(*cx >= 0 && *cx <= w)) {
+      ctx.Add(ctx.MarkOf(Join(path, "cx")), Join(path, "cx"),
+              absl::StrCat("must be in [0, ", w, "] (the image width), got ", *cx));
+    }
+    if (cy && !(*cy >= 0 && *cy <= h)) {
+      ctx.Add(ctx.MarkOf(Join(path, "cy")), Join(path, "cy"),
+              absl::StrCat("must be in [0, ", h, "] (the image height), got ", *cy));
+    }
+    out->intrinsics = k;
+  } else if (fov_given || width || height) {
+    // The defaults' field of view, recovered from their focal lengths.
+    const double default_hfov = 2.0 * std::atan(0.5 * defaults.width / defaults.fx);
+    const double default_vfov = 2.0 * std::atan(0.5 * defaults.height / defaults.fy);
+    out->intrinsics =
+        models::Intrinsics::FromFov(w, h, hfov_deg ? *hfov_deg * kDegToRad : default_hfov,
+                                    vfov_deg ? *vfov_deg * kDegToRad : default_vfov);
+  }
+  out->intrinsics.distortion = distortion;
+
+  if (!(out->max_depth_m > out->min_depth_m)) {
+    const std::string key = ctx.Given(Join(path, "max_depth_m")) ? Join(path, "max_depth_m")
+                                                                 : Join(path, "min_depth_m");
+    ctx.Add(ctx.NearestMark(key), key,
+            absl::StrCat("max_depth_m (", out->max_depth_m, ") must be greater than min_depth_m (",
+                         out->min_depth_m, ")"));
+  }
+  if (ctx.Given(Join(path, "pose"))) out->X_RC = CameraPoseToX_RC(pose);
+}
+
+// host:port, [v6]:port or unix:PATH.
+std::string CheckListenAddress(const std::string& address) {
+  if (address.rfind("unix:", 0) == 0) {
+    return address.size() > 5 ? "" : "expected unix:PATH, got \"unix:\"";
+  }
+  const size_t colon = address.rfind(':');
+  int port = -1;
+  if (colon == std::string::npos || colon == 0 ||
+      !absl::SimpleAtoi(address.substr(colon + 1), &port) || port < 0 || port > 65535) {
+    return absl::StrCat("expected HOST:PORT (PORT in 0-65535) or unix:PATH, got \"", address, "\"");
+  }
+  return "";
+}
+
+void ReadRoot(Context& ctx, const YAML::Node& root, TetherConfig* out) {
+  ctx.Remember("", root.Mark());
+  if (!root.IsNull() && !root.IsMap()) {
+    ctx.Add(root.Mark(), "",
+            absl::StrCat("expected a mapping at the top level, got ", Describe(root)));
+    return;
+  }
+  ReadMap(
+      ctx, root, "",
+      {{"source", Enum(ctx, &out->source,
+                       {{"simulator", SourceKind::kSimulator},
+                        {"replay", SourceKind::kReplay},
+                        {"serial", SourceKind::kSerial}})},
+       {"replay",
+        [&](const YAML::Node& n, const std::string& p) {
+          ReadMap(ctx, n, p, {{"file", String(ctx, &out->replay_file, false)}});
+        }},
+       {"serial",
+        [&](const YAML::Node& n, const std::string& p) {
+          ReadMap(ctx, n, p,
+                  {{"device", String(ctx, &out->serial.device, false)},
+                   {"baud", Integer(ctx, &out->serial.baud, Range::AtLeast(1))}});
+        }},
+       {"uwb", [&](const YAML::Node& n, const std::string& p) { ReadUwb(ctx, n, p, &out->uwb); }},
+       {"camera",
+        [&](const YAML::Node& n, const std::string& p) { ReadCamera(ctx, n, p, &out->camera); }},
+       {"fusion",
+        [&](const YAML::Node& n, const std::string& p) {
+          ReadMap(
+              ctx, n, p,
+              {{"gate_probability", Number(ctx, &out->fusion.gate_probability, Range::Open(0, 1))},
+               {"max_pairing_gap_ms", DurationIn(ctx, &out->fusion.max_pairing_gap,
+                                                 absl::Milliseconds(1), Range::NonNegative())}});
+        }},
+       {"simulator",
+        [&](const YAML::Node& n, const std::string& p) {
+          SimulatorConfig& s = out->simulator;
+          ReadMap(ctx, n, p,
+                  {{"seed", Integer(ctx, &s.seed)},
+                   {"scenario", String(ctx, &s.scenario, false)},
+                   {"uwb_rate_hz", Number(ctx, &s.uwb_rate_hz, Range::Positive())},
+                   {"camera_rate_hz", Number(ctx, &s.camera_rate_hz, Range::Positive())},
+                   {"camera_latency_ms",
+                    [&](const YAML::Node& v, const std::string& vp) {
+                      double ms = 0.0;
+                      if (ReadDouble(ctx, v, vp, &ms) &&
+                          CheckRange(ctx, v, vp, ms, Range::NonNegative())) {
+                        s.camera_latency_s = ms / 1000.0;
+                      }
+                    }},
+                   {"bystanders", Integer(ctx, &s.bystanders, Range::NonNegative())},
+                   {"realtime_factor", Number(ctx, &s.realtime_factor, Range::NonNegative())},
+                   {"duration_s", Number(ctx, &s.duration_s, Range::NonNegative())}});
+        }},
+       {"service",
+        [&](const YAML::Node& n, const std::string& p) {
+          ServiceConfig& s = out->service;
+          ReadMap(
+              ctx, n, p,
+              {{"listen",
+                [&](const YAML::Node& v, const std::string& vp) {
+                  std::string address;
+                  String(ctx, &address, false)(v, vp);
+                  if (address.empty()) return;
+                  const std::string problem = CheckListenAddress(address);
+                  if (problem.empty()) {
+                    s.listen = address;
+                  } else {
+                    ctx.Add(v.Mark(), vp, problem);
+                  }
+                }},
+               {"max_streams", Integer(ctx, &s.max_streams, Range::AtLeast(1))},
+               {"max_message_bytes", Integer(ctx, &s.max_message_bytes, Range::AtLeast(1))},
+               {"max_rate_hz_default", Number(ctx, &s.max_rate_hz_default, Range::NonNegative())},
+               {"heartbeat_ms",
+                DurationIn(ctx, &s.heartbeat, absl::Milliseconds(1), Range::Positive())}});
+        }},
+       {"database", String(ctx, &out->database, /*allow_empty=*/true)}});
+
+  if (out->source == SourceKind::kReplay && out->replay_file.empty()) {
+    ctx.Add(ctx.Given("replay") ? ctx.MarkOf("replay") : ctx.MarkOf("source"), "replay.file",
+            "missing required key \"file\" (source is replay)");
+  }
+}
+
+}  // namespace
+
+Eigen::Isometry3d CameraPoseToX_RC(const CameraPose& pose) {
+  Eigen::Isometry3d X_RM = Eigen::Isometry3d::Identity();
+  X_RM.linear() = (Eigen::AngleAxisd(pose.yaw_deg * kDegToRad, Eigen::Vector3d::UnitZ()) *
+                   Eigen::AngleAxisd(pose.pitch_deg * kDegToRad, Eigen::Vector3d::UnitY()) *
+                   Eigen::AngleAxisd(pose.roll_deg * kDegToRad, Eigen::Vector3d::UnitX()))
+                      .toRotationMatrix();
+  X_RM.translation() = Eigen::Vector3d(pose.x_m, pose.y_m, pose.z_m);
+  return X_RM * models::CameraConfig::DefaultCameraPose();
+}
+
+CameraPose CameraPoseFromX_RC(const Eigen::Isometry3d& X_RC) {
+  const Eigen::Isometry3d X_RM = X_RC * models::CameraConfig::DefaultCameraPose().inverse();
+  const Eigen::Matrix3d& R = X_RM.linear();
+  CameraPose pose;
+  pose.x_m = X_RM.translation().x();
+  pose.y_m = X_RM.translation().y();
+  pose.z_m = X_RM.translation().z();
+  pose.yaw_deg = std::atan2(R(1, 0), R(0, 0)) / kDegToRad;
+  pose.pitch_deg = std::asin(std::clamp(-R(2, 0), -1.0, 1.0)) / kDegToRad;
+  pose.roll_deg = std::atan2(R(2, 1), R(2, 2)) / kDegToRad;
+  return pose;
+}
+
+std::string FormatProblem(const ConfigProblem& problem, const std::string& file_name) {
+  std::string text = file_name;
+  if (problem.line > 0) absl::StrAppend(&text, ":", problem.line, ":", problem.column);
+  absl::StrAppend(&text, ": ");
+  if (!problem.path.empty()) absl::StrAppend(&text, problem.path, ": ");
+  absl::StrAppend(&text, problem.message);
+  return text;
+}
+
+std::vector<ConfigProblem> ValidateConfig(const std::string& yaml_text, TetherConfig* out) {
+  std::vector<ConfigProblem> problems;
+  TetherConfig config = DefaultConfig();
+  Context ctx(&problems);
+  try {
+    const std::vector<YAML::Node> documents = YAML::LoadAll(yaml_text);
+    if (documents.size() > 1) {
+      ctx.Add(documents[1].Mark(), "",
+              absl::StrCat("expected one YAML document, got ", documents.size()));
+    }
+    if (!documents.empty()) ReadRoot(ctx, documents[0], &config);
+  } catch (const YAML::Exception& e) {
+    // Syntax errors (ParserException) carry the position; anything else from
+    // yaml-cpp is reported the same way.
+    ctx.Add(e.mark, "", absl::StrCat("YAML syntax error: ", e.msg));
+  }
+  std::stable_sort(problems.begin(), problems.end(),
+                   [](const ConfigProblem& a, const ConfigProblem& b) {
+                     const int la = a.line > 0 ? a.line : std::numeric_limits<int>::max();
+                     const int lb = b.line > 0 ? b.line : std::numeric_limits<int>::max();
+                     return std::tie(la, a.column) < std::tie(lb, b.column);
+                   });
+  if (out != nullptr) *out = std::move(config);
+  return problems;
+}
+
+absl::StatusOr<TetherConfig> ParseConfig(const std::string& yaml_text,
+                                         const std::string& file_name) {
+  TetherConfig config;
+  const std::vector<ConfigProblem> problems = ValidateConfig(yaml_text, &config);
+  if (!problems.empty()) {
+    std::vector<std::string> lines;
+    lines.reserve(problems.size());
+    for (const ConfigProblem& p : problems) lines.push_back(FormatProblem(p, file_name));
+    return absl::InvalidArgumentError(absl::StrJoin(lines, "\n"));
+  }
+  config.source_file = file_name;
+  return config;
+}
+
+absl::StatusOr<TetherConfig> LoadConfigFile(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) {
+    return absl::NotFoundError(
+        absl::StrCat("cannot read configuration file \"", path, "\": ", std::strerror(errno)));
+  }
+  std::ostringstream text;
+  text << in.rdbuf();
+  if (in.bad()) {
+    return absl::DataLossError(absl::StrCat("error reading configuration file \"", path, "\""));
+  }
+  return ParseConfig(text.str(), path);
+}
+
+}  // namespace tether::config
