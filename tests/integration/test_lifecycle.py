@@ -1,0 +1,85 @@
+"""Health checking and graceful shutdown."""
+
+import time
+
+import grpc
+import pytest
+
+from helpers import Collector, open_stalled_pose_stream
+from tether_client import Unavailable
+from tether_testing_protos.health.v1 import health_pb2, health_pb2_grpc
+
+SERVING = health_pb2.HealthCheckResponse.SERVING
+NOT_SERVING = health_pb2.HealthCheckResponse.NOT_SERVING
+
+
+def test_health_reports_serving(tetherd):
+    health = health_pb2_grpc.HealthStub(tetherd.channel())
+    r = health.Check(health_pb2.HealthCheckRequest(service=""), timeout=5)
+    assert r.status == SERVING, r
+    with pytest.raises(grpc.RpcError) as e:
+        health.Check(health_pb2.HealthCheckRequest(service="no.such.Service"), timeout=5)
+    assert e.value.code() == grpc.StatusCode.NOT_FOUND
+
+
+def test_health_reports_serving_per_service(tetherd):
+    health = health_pb2_grpc.HealthStub(tetherd.channel())
+    r = health.Check(health_pb2.HealthCheckRequest(service="tether.v1.Tracker"), timeout=5)
+    assert r.status == SERVING, r
+
+
+def _health_after_shutdown_began(channel):
+    """NOT_SERVING, or None when the server no longer answers."""
+    try:
+        return health_pb2_grpc.HealthStub(channel).Check(
+            health_pb2.HealthCheckRequest(service=""), timeout=1).status
+    except grpc.RpcError as e:
+        assert e.code() in (grpc.StatusCode.UNAVAILABLE, grpc.StatusCode.DEADLINE_EXCEEDED,
+                            grpc.StatusCode.CANCELLED), e
+        return None
+
+
+def test_sigterm_ends_streams_with_unavailable_and_exits_quickly(tetherd, client):
+    streams = [Collector(client.stream_target_pose()),
+               Collector(client.stream_target_pose(max_rate_hz=5)),
+               Collector(client.stream_tracks())]
+    for s in streams:
+        assert s.wait_for(1, 3), "no messages before shutdown"
+    # A subscriber that stopped reading must not hold the shutdown up.
+    stalled = open_stalled_pose_stream(tetherd)
+    watch = Collector(health_pb2_grpc.HealthStub(tetherd.channel()).Watch(
+        health_pb2.HealthCheckRequest(service="")))
+    assert watch.wait_for(1, 3) and watch.messages()[0].status == SERVING
+    time.sleep(1.0)  # the stalled stream's window fills
+
+    health_channel = tetherd.channel()
+    grpc.channel_ready_future(health_channel).result(timeout=5)
+    t0 = time.monotonic()
+    tetherd.signal()
+    for s in streams:
+        assert s.ended.wait(2.5), "a stream did not end after SIGTERM"
+    ended_s = time.monotonic() - t0
+    health = _health_after_shutdown_began(health_channel)
+    rc = tetherd.wait(max(0.1, 2.0 - (time.monotonic() - t0)))
+    exit_s = time.monotonic() - t0
+    assert rc is not None, "tetherd still running 2 s after SIGTERM"
+    assert rc == 0, f"exit code {rc}"
+    assert health in (NOT_SERVING, None), f"health {health} after SIGTERM"
+    assert any("shutting down" in line for line in tetherd.stdout_lines)
+
+    for s in streams:
+        assert isinstance(s.error, Unavailable), f"stream ended with {s.error!r}, want UNAVAILABLE"
+        assert "shutting down" in s.error.message
+    assert ended_s < 1.5, f"streams took {ended_s:.2f} s to end"
+    assert exit_s < 2.0
+
+    # The health watcher saw the change (or the server went away first).
+    assert watch.ended.wait(2)
+    statuses = [m.status for m in watch.messages()]
+    assert statuses[0] == SERVING and statuses[-1] == NOT_SERVING, f"health watch saw {statuses}"
+    # The stalled stream ended with UNAVAILABLE too (grpc's "Cancelling all
+    # calls" at the end of the server's 1 s shutdown grace period).
+    with pytest.raises(grpc.RpcError) as e:
+        for _ in stalled:
+            pass
+    assert e.value.code() == grpc.StatusCode.UNAVAILABLE, e.value
