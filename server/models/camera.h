@@ -64,7 +64,8 @@ struct CameraConfig {
 Eigen::Vector2d Distort(const Distortion& d, const Eigen::Vector2d& xy_u);
 // Jacobian of Distort with respect to (x, y).
 Eigen::Matrix2d DistortJacobian(const Distortion& d, const Eigen::Vector2d& xy_u);
-// Inverse of Distort by Newton iteration; error if it does not converge.
+// Inverse of Distort by Newton iteration; error if it does not converge or the
+// solution lies beyond the fold of the radial polynomial (not a lens any more).
 absl::StatusOr<Eigen::Vector2d> Undistort(const Distortion& d, const Eigen::Vector2d& xy_d);
 
 // Pixel (c, r) to distorted normalised coordinates and back.
@@ -76,6 +77,11 @@ absl::StatusOr<Eigen::Vector2d> ProjectToPixel(const Intrinsics& k, const Eigen:
 
 // sigma_z = z^2 sigma_d / (b f_c) (eq. 13).
 double DepthSigma(const CameraConfig& config, double depth_m);
+
+// diag(sigma_c^2, sigma_r^2) from the configuration (eq. 21): what a producer
+// of PixelMeasurement should use when it has no per-keypoint pixel covariance.
+// BackProject itself uses the measurement's pixel_cov.
+Eigen::Matrix2d ConfiguredPixelCovariance(const CameraConfig& config);
 
 // One image measurement: pixel, depth and the pixel covariance (2x2 over (c, r),
 // [px^2]); depth sigma comes from the stereo model.
@@ -105,7 +111,9 @@ absl::StatusOr<CameraPoint> BackProject(const CameraConfig& config, const PixelM
 // per-axis median of the valid keypoints' ground positions in R (robust to
 // outlier depths); the covariance is the mean of the valid keypoints'
 // covariances (errors between keypoints of one body are correlated, so it is
-// not divided by their number). Error when fewer than `min_keypoints` are valid.
+// not divided by their number). Keypoints that BackProject rejects for any other
+// reason are ignored too. FAILED_PRECONDITION when fewer than `min_keypoints`
+// (>= 1) are valid.
 struct PersonFix {
   Gaussian2 ground_R;
   int keypoints_used = 0;

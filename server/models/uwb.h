@@ -22,6 +22,7 @@
 
 #include <optional>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "Eigen/Core"
@@ -33,7 +34,8 @@ namespace tether::models {
 // Distance-dependent systematic offset of one anchor's ranges:
 // offset(d) = measured - true. Either a polynomial in the measured distance
 // (coefficients c0 + c1 d + c2 d^2 ...) or a piecewise-linear table over
-// measured distance (clamped at the ends). Empty = no correction.
+// measured distance (clamped at the ends). Empty = no correction. When both
+// are set the polynomial is used.
 struct RangeOffsetModel {
   std::vector<double> polynomial;                     // [m], [m/m], [m/m^2] ...
   std::vector<std::pair<double, double>> table;       // (measured distance [m], offset [m]), sorted
@@ -108,7 +110,8 @@ absl::StatusOr<CorrectedRange> CorrectRange(const UwbAnchor& anchor, const Obstr
                                             const UwbRange& range);
 
 // Jacobian of (s, t) with respect to (d1, d2, d3) at the front solution (t >= 0),
-// exact first derivatives of eq. 4-5; requires Q > 0.
+// exact first derivatives of eq. 4-5; requires Q > 0 (the t-row is NaN otherwise).
+// Not regularised: SolveTwoAnchors regularises near the baseline.
 Eigen::Matrix<double, 2, 3> BaselineJacobian(double d1, double d2, double d3);
 
 struct TwoAnchorFix {
@@ -121,15 +124,19 @@ struct TwoAnchorFix {
 // both mirror solutions with their covariances in R. Errors: fewer than two
 // anchors, zero baseline, non-finite/negative/zero ranges, |d1 - d2| > d3 or
 // d1 + d2 < d3 beyond the tolerance. Near the baseline the t-row of the Jacobian
-// is regularised (see docs/models.md) so the covariance grows but stays finite.
+// is regularised (see docs/models.md) so the covariance grows but stays finite;
+// inside that zone (near_baseline) the s-t covariance is also blended towards
+// its exact value on the baseline, so that the ellipse is not a sliver.
 absl::StatusOr<TwoAnchorFix> SolveTwoAnchors(const UwbConfig& config, double d1_m, double d2_m,
                                              double sigma1_m, double sigma2_m);
 
 // Weighted Gauss-Newton least squares over three or more anchors:
 // minimises sum ((|p - a_i| - d_i) / sigma_i)^2, covariance (J^T R^-1 J)^-1.
 // `initial` seeds the iteration (e.g. the two-anchor front fix); without it the
-// linearised (difference-of-squares) solution is used. Errors when the anchors are
-// collinear without a seed, when the problem is singular, or it does not converge.
+// linearised (difference-of-squares) solution is used. Dropped ranges are
+// skipped; at least three usable ranges are required (with or without a seed).
+// Errors when the anchors are collinear without a seed, when the problem is
+// singular, or it does not converge.
 absl::StatusOr<Gaussian2> SolveMultiAnchor(const std::vector<UwbAnchor>& anchors,
                                            const std::vector<CorrectedRange>& ranges,
                                            const std::optional<Eigen::Vector2d>& initial = {});
