@@ -647,6 +647,38 @@ void ReadRoot(Context& ctx, const YAML::Node& root, TetherConfig* out) {
                {"max_pairing_gap_ms", DurationIn(ctx, &out->fusion.max_pairing_gap,
                                                  absl::Milliseconds(1), Range::NonNegative())}});
         }},
+       {"tracking",
+        [&](const YAML::Node& n, const std::string& p) {
+          TrackingConfig& t = out->tracking;
+          ReadMap(
+              ctx, n, p,
+              {{"estimator", Enum(ctx, &t.estimator,
+                                  {{"tracker", Estimator::kTracker},
+                                   {"per_frame", Estimator::kPerFrame}})},
+               {"uwb_update", Enum(ctx, &t.uwb_update,
+                                   {{"ranges", UwbUpdate::kRanges},
+                                    {"closed_form", UwbUpdate::kClosedForm}})},
+               {"accel_psd", Number(ctx, &t.accel_psd, Range::Positive())},
+               {"gate_probability", Number(ctx, &t.gate_probability, Range::Open(0, 1))},
+               {"history_ms",
+                DurationIn(ctx, &t.history, absl::Milliseconds(1), Range::Positive())},
+               {"confirm_hits", Integer(ctx, &t.confirm_hits, Range::AtLeast(1))},
+               {"coast_after_ms",
+                DurationIn(ctx, &t.coast_after, absl::Milliseconds(1), Range::Positive())},
+               {"delete_after_ms",
+                DurationIn(ctx, &t.delete_after, absl::Milliseconds(1), Range::Positive())},
+               {"uwb_fresh_ms",
+                DurationIn(ctx, &t.uwb_fresh, absl::Milliseconds(1), Range::Positive())},
+               {"camera_fresh_ms",
+                DurationIn(ctx, &t.camera_fresh, absl::Milliseconds(1), Range::Positive())},
+               {"lost_after_ms",
+                DurationIn(ctx, &t.lost_after, absl::Milliseconds(1), Range::Positive())},
+               {"face_match_threshold",
+                Number(ctx, &t.face_match_threshold, Range::Closed(-1, 1))},
+               {"body_match_threshold",
+                Number(ctx, &t.body_match_threshold, Range::Closed(-1, 1))},
+               {"appearance_weight", Number(ctx, &t.appearance_weight, Range::NonNegative())}});
+        }},
        {"simulator",
         [&](const YAML::Node& n, const std::string& p) {
           SimulatorConfig& s = out->simulator;

@@ -67,6 +67,44 @@ Eigen::Isometry3d CameraPoseToX_RC(const CameraPose& pose);
 // Inverse of CameraPoseToX_RC (pitch in [-90, 90] degrees).
 CameraPose CameraPoseFromX_RC(const Eigen::Isometry3d& X_RC);
 
+// How UWB enters the tracker.
+enum class UwbUpdate {
+  kRanges,       // EKF update on the ranges themselves (default)
+  kClosedForm,   // the closed-form fix and its covariance as a position measurement
+};
+
+// Which estimator the engine publishes.
+enum class Estimator {
+  kTracker,   // Kalman tracks over time (default)
+  kPerFrame,  // the paper's per-frame fusion, no memory
+};
+
+struct TrackingConfig {
+  Estimator estimator = Estimator::kTracker;
+  UwbUpdate uwb_update = UwbUpdate::kRanges;
+  // Constant-velocity model: white-acceleration spectral density [m^2/s^3].
+  double accel_psd = 0.5;
+  // Measurements whose Mahalanobis distance to the prediction exceeds the
+  // chi-square quantile at this probability are rejected (and counted).
+  double gate_probability = 0.999;
+  // Late measurements (camera frames arrive ~100 ms after capture) are fused at
+  // their capture time by re-running this much history.
+  absl::Duration history = absl::Seconds(1);
+  // Track lifecycle.
+  int confirm_hits = 3;
+  absl::Duration coast_after = absl::Milliseconds(300);
+  absl::Duration delete_after = absl::Seconds(2);
+  // Operator state machine.
+  absl::Duration uwb_fresh = absl::Milliseconds(300);
+  absl::Duration camera_fresh = absl::Milliseconds(400);
+  absl::Duration lost_after = absl::Seconds(2);
+  // Identity evidence: cosine similarity against the operator's templates.
+  double face_match_threshold = 0.45;
+  double body_match_threshold = 0.45;
+  // Weight of the appearance distance (1 - cosine) in the association cost.
+  double appearance_weight = 4.0;
+};
+
 struct TetherConfig {
   std::string source_file;  // where it came from ("" = built-in defaults)
   SourceKind source = SourceKind::kSimulator;
@@ -75,6 +113,7 @@ struct TetherConfig {
   models::UwbConfig uwb = models::UwbConfig::PaperDefault();
   models::CameraConfig camera = models::CameraConfig::PaperDefault();
   FusionConfig fusion;
+  TrackingConfig tracking;
   SimulatorConfig simulator;
   ServiceConfig service;
   std::string database = "";  // operator store path ("" = in memory)

@@ -56,12 +56,20 @@ Engine::Engine(const config::TetherConfig& config, std::unique_ptr<SourceInterfa
       source_(std::move(source)),
       options_(std::move(options)),
       clock_(clock),
+      tracker_(config.tracking.estimator == config::Estimator::kTracker
+                   ? std::make_unique<tracking::Tracker>(config)
+                   : nullptr),
       pipeline_(config),
-      queue_(source_->in_dispatch_order() ? absl::ZeroDuration() : source_->max_latency()),
+      // The tracker fuses late measurements at their capture time itself, so it
+      // takes them as they arrive (no added latency); the per-frame pipeline
+      // needs them in capture order.
+      queue_(source_->in_dispatch_order() || tracker_ != nullptr ? absl::ZeroDuration()
+                                                                 : source_->max_latency()),
       source_start_(source_->start_time()),
       source_now_(source_->start_time()),
       now_(source_->start_time()) {
   status_.source = source_->name();
+  status_.estimator = tracker_ ? "tracker" : "per_frame";
   status_.start_time = source_start_;
 }
 
@@ -82,10 +90,13 @@ void Engine::Stop() {
 
 void Engine::WaitUntilFinished() { finished_.WaitForNotification(); }
 
-void Engine::SetTarget(const std::string& operator_name) {
+void Engine::SetTarget(const std::string& operator_name,
+                       std::vector<std::vector<float>> face_templates,
+                       std::vector<std::vector<float>> body_templates) {
   absl::MutexLock lock(&mu_);
   target_ = operator_name;
-  inbox_.push_back(TargetChange{operator_name});
+  inbox_.push_back(
+      TargetChange{operator_name, std::move(face_templates), std::move(body_templates)});
 }
 
 void Engine::PushOdometry(const Odometry& odometry) {
@@ -134,21 +145,50 @@ void Engine::Record(const v1::LogRecord& record) {
 void Engine::Dispatch(const std::variant<Measurement, TargetChange>& input, absl::Time now) {
   if (const auto* change = std::get_if<TargetChange>(&input)) {
     pipeline_.SetTarget(change->operator_name);
+    if (tracker_) {
+      tracker_->SetTarget(change->operator_name, change->face_templates, change->body_templates);
+    }
+    {
+      absl::MutexLock lock(&mu_);
+      target_ = change->operator_name;
+    }
     if (writer_) {
       v1::LogRecord r;
       *r.mutable_time() = protoconv::ToProto(now);
       *r.mutable_arrival_time() = protoconv::ToProto(now);
-      r.mutable_set_target()->set_operator_(change->operator_name);
+      auto* t = r.mutable_set_target();
+      t->set_operator_(change->operator_name);
+      for (const auto& e : change->face_templates) {
+        t->add_face_templates()->mutable_values()->Add(e.begin(), e.end());
+      }
+      for (const auto& e : change->body_templates) {
+        t->add_body_templates()->mutable_values()->Add(e.begin(), e.end());
+      }
       Record(r);
     }
     return;
   }
   const Measurement& m = std::get<Measurement>(input);
   if (writer_) Record(protoconv::ToRecord(m, now));
-  if (std::holds_alternative<UwbRanging>(m)) uwb_times_.push_back(CaptureTime(m));
-  if (std::holds_alternative<PersonDetections>(m)) camera_times_.push_back(CaptureTime(m));
+  if (std::holds_alternative<UwbRanging>(m)) {
+    uwb_times_.push_back(CaptureTime(m));
+    ++uwb_counters_.measurements;
+    uwb_counters_.last_capture_time = CaptureTime(m);
+  }
+  if (std::holds_alternative<PersonDetections>(m)) {
+    camera_times_.push_back(CaptureTime(m));
+    ++camera_counters_.measurements;
+    camera_counters_.last_capture_time = CaptureTime(m);
+  }
 
-  PipelineOutput out = pipeline_.Process(m);
+  PipelineOutput out;
+  if (tracker_) {
+    tracking::TrackerOutput t = tracker_->Process(m);
+    out.target = std::move(t.target);
+    out.track_changes = std::move(t.track_changes);
+  } else {
+    out = pipeline_.Process(m);
+  }
   if (out.target) {
     ++estimates_;
     if (writer_) {
@@ -164,21 +204,39 @@ void Engine::Dispatch(const std::variant<Measurement, TargetChange>& input, absl
   }
   absl::MutexLock lock(&mu_);
   if (out.target) last_target_ = out.target;
-  if (!out.track_changes.empty()) tracks_ = pipeline_.Tracks();
+  if (!out.track_changes.empty()) tracks_ = tracker_ ? tracker_->Tracks() : pipeline_.Tracks();
 }
 
 void Engine::PublishSnapshot() {
   EngineStatus s;
   s.source = source_->name();
+  s.estimator = tracker_ ? "tracker" : "per_frame";
   s.start_time = source_start_;
-  s.sensors.push_back({"uwb", pipeline_.uwb_counters(), Rate(&uwb_times_)});
-  s.sensors.push_back({"camera", pipeline_.camera_counters(), Rate(&camera_times_)});
+  SensorCounters uwb = uwb_counters_, camera = camera_counters_;
+  if (tracker_) {
+    const tracking::TrackerCounters& c = tracker_->counters();
+    uwb.errors = c.uwb_errors;
+    uwb.rejected = c.gated_uwb;
+    uwb.obstructed = c.obstructed;
+    camera.rejected = c.gated_camera;
+    s.gated_uwb = c.gated_uwb;
+    s.gated_camera = c.gated_camera;
+    s.late_measurements = c.late + c.too_late;
+  } else {
+    uwb.errors = pipeline_.uwb_counters().errors;
+    uwb.rejected = pipeline_.uwb_counters().rejected;
+    uwb.obstructed = pipeline_.uwb_counters().obstructed;
+    camera.rejected = pipeline_.camera_counters().rejected;
+    s.fusion_rejections = pipeline_.fusion_rejections();
+    s.late_measurements = queue_.late();
+  }
+  s.sensors.push_back({"uwb", uwb, Rate(&uwb_times_)});
+  s.sensors.push_back({"camera", camera, Rate(&camera_times_)});
   s.estimates = estimates_;
-  s.fusion_rejections = pipeline_.fusion_rejections();
-  s.late_measurements = queue_.late();
   s.finished = finished_.HasBeenNotified();
   absl::MutexLock lock(&mu_);
   s.odometry_samples = status_.odometry_samples;
+  s.tracks = static_cast<int>(tracks_.size());
   status_ = std::move(s);
   now_ = source_now_;
 }

@@ -26,6 +26,7 @@
 #include "server/engine/pipeline.h"
 #include "server/engine/source.h"
 #include "server/recording/recording.h"
+#include "server/tracking/tracker.h"
 
 namespace tether {
 
@@ -48,12 +49,16 @@ struct SensorStatusSnapshot {
 
 struct EngineStatus {
   std::string source;
+  std::string estimator;  // "tracker" or "per_frame"
   absl::Time start_time;
   std::vector<SensorStatusSnapshot> sensors;
   uint64_t estimates = 0;
-  uint64_t fusion_rejections = 0;
-  uint64_t late_measurements = 0;
+  uint64_t fusion_rejections = 0;  // per-frame: camera fixes failing the pairing gate
+  uint64_t gated_uwb = 0;          // tracker: UWB cycles outside every track's gate
+  uint64_t gated_camera = 0;       // tracker: detections that started a new track
+  uint64_t late_measurements = 0;  // fused at capture time after later ones
   uint64_t odometry_samples = 0;
+  int tracks = 0;
   bool finished = false;
 };
 
@@ -85,7 +90,10 @@ class Engine {
   bool finished() const { return finished_.HasBeenNotified(); }
 
   // Queued for the engine thread; applied in order with measurements.
-  void SetTarget(const std::string& operator_name);
+  // Templates are the operator's identity embeddings (may be empty).
+  void SetTarget(const std::string& operator_name,
+                 std::vector<std::vector<float>> face_templates = {},
+                 std::vector<std::vector<float>> body_templates = {});
   void PushOdometry(const Odometry& odometry);
 
   std::string target() const;
@@ -111,9 +119,12 @@ class Engine {
   std::vector<EngineObserver*> observers_;
   std::unique_ptr<recording::RecordingWriter> writer_;
 
-  // Engine thread only.
+  // Engine thread only. One estimator runs: the tracker (default) or the
+  // paper's per-frame pipeline (which needs capture-ordered input).
+  std::unique_ptr<tracking::Tracker> tracker_;
   Pipeline pipeline_;
   OrderedQueue queue_;
+  SensorCounters uwb_counters_, camera_counters_;  // arrivals at the engine
   absl::Time wall_start_;
   absl::Time source_start_;
   absl::Time source_now_;

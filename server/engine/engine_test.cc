@@ -2,6 +2,7 @@
 
 #include "gtest/gtest.h"
 #include "server/recording/recording.h"
+#include "server/sim/simulator.h"
 
 namespace tether {
 namespace {
@@ -35,6 +36,7 @@ config::TetherConfig SimConfig(double duration_s) {
   config::TetherConfig c = config::DefaultConfig();
   c.simulator.duration_s = duration_s;
   c.simulator.seed = 7;
+  sim::CalibrateForSimulator(&c);
   return c;
 }
 
@@ -45,11 +47,15 @@ std::vector<TargetEstimate> RunToEnd(std::unique_ptr<SourceInterface> source,
   EngineOptions options;
   options.speed = 0;
   options.record_path = record;
+  const std::optional<TargetChange> op = source->SimulatedOperator();
   auto engine = Engine::Create(c, std::move(source), options);
   EXPECT_TRUE(engine.ok()) << engine.status();
   CollectingObserver observer;
   (*engine)->AddObserver(&observer);
-  if (set_target) (*engine)->SetTarget("operators/sim-operator");
+  if (set_target) {
+    EXPECT_TRUE(op.has_value());
+    (*engine)->SetTarget(op->operator_name, op->face_templates, op->body_templates);
+  }
   (*engine)->Start();
   (*engine)->WaitUntilFinished();
   (*engine)->Stop();
@@ -72,10 +78,27 @@ TEST(EngineTest, SimulatorDrivesTheOperatorEstimate) {
   EXPECT_GT(tracking, 100) << "the camera should pair with UWB some of the time";
 }
 
-TEST(EngineTest, ReplayReproducesTheOutputsExactly) {
+TEST(EngineTest, PerFramePipelineIsSelectable) {
+  auto c = SimConfig(10);
+  c.tracking.estimator = config::Estimator::kPerFrame;
+  auto source = MakeSimulatorSource(c, absl::FromUnixSeconds(1700000000));
+  ASSERT_TRUE(source.ok());
+  auto targets = RunToEnd(std::move(*source), c, "", true);
+  EXPECT_GT(targets.size(), 400u);
+  int tracking = 0;
+  for (const auto& t : targets) tracking += t.state == TargetState::kTracking;
+  EXPECT_GT(tracking, 50);
+}
+
+class ReplayTest : public ::testing::TestWithParam<config::Estimator> {};
+
+TEST_P(ReplayTest, ReplayReproducesTheOutputsExactly) {
   auto c = SimConfig(15);
-  const std::string first = ::testing::TempDir() + "/first.tlog";
-  const std::string second = ::testing::TempDir() + "/second.tlog";
+  c.tracking.estimator = GetParam();
+  // Unique per instance: ctest runs the instances in parallel processes.
+  const std::string tag = std::to_string(static_cast<int>(GetParam()));
+  const std::string first = ::testing::TempDir() + "/first" + tag + ".tlog";
+  const std::string second = ::testing::TempDir() + "/second" + tag + ".tlog";
   auto source = MakeSimulatorSource(c, absl::FromUnixSeconds(1700000000));
   ASSERT_TRUE(source.ok());
   auto original = RunToEnd(std::move(*source), c, first, true);
@@ -110,6 +133,10 @@ TEST(EngineTest, ReplayReproducesTheOutputsExactly) {
   for (const auto& r : *ra) truth += r.has_ground_truth();
   EXPECT_GT(truth, 100) << "simulation recordings carry the ground truth";
 }
+
+INSTANTIATE_TEST_SUITE_P(BothEstimators, ReplayTest,
+                         ::testing::Values(config::Estimator::kTracker,
+                                           config::Estimator::kPerFrame));
 
 TEST(EngineTest, MissingRecordingIsAClearError) {
   auto s = MakeReplaySource("/nonexistent.tlog");

@@ -17,6 +17,7 @@ class ReplaySource final : public SourceInterface {
       : name_(std::move(source_name)), start_(start), events_(std::move(events)) {}
 
   std::string name() const override { return "replay"; }
+  std::string recorded_source() const override { return name_; }
   absl::Time start_time() const override { return start_; }
   bool in_dispatch_order() const override { return true; }
   absl::Duration max_latency() const override { return absl::ZeroDuration(); }
@@ -58,9 +59,18 @@ absl::StatusOr<std::unique_ptr<SourceInterface>> MakeReplaySource(const std::str
         continue;
       case v1::LogRecord::kTargetPose:
         continue;  // an output: the replay produces its own
-      case v1::LogRecord::kSetTarget:
-        events.push_back({available, TargetChange{r.set_target().operator_()}});
+      case v1::LogRecord::kSetTarget: {
+        TargetChange change;
+        change.operator_name = r.set_target().operator_();
+        for (const auto& e : r.set_target().face_templates()) {
+          change.face_templates.emplace_back(e.values().begin(), e.values().end());
+        }
+        for (const auto& e : r.set_target().body_templates()) {
+          change.body_templates.emplace_back(e.values().begin(), e.values().end());
+        }
+        events.push_back({available, std::move(change)});
         break;
+      }
       case v1::LogRecord::kGroundTruth: {
         GroundTruth g;
         g.time = time;

@@ -14,6 +14,13 @@ class SimulatorSource final : public SourceInterface {
   std::string name() const override { return "simulator"; }
   absl::Time start_time() const override { return sim_->start_time(); }
   absl::Duration max_latency() const override { return max_latency_; }
+  std::optional<TargetChange> SimulatedOperator() const override {
+    TargetChange t;
+    t.operator_name = "operators/sim-operator";
+    t.face_templates = {sim_->FaceIdentity("operator")};
+    t.body_templates = {sim_->BodyIdentity("operator")};
+    return t;
+  }
 
   bool Poll(absl::Time until, std::vector<SourceEvent>* out) override {
     events_.clear();

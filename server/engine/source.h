@@ -3,6 +3,7 @@
 // serial and camera drivers. A source is polled by the engine thread.
 
 #include <memory>
+#include <optional>
 #include <string>
 #include <variant>
 #include <vector>
@@ -17,6 +18,9 @@ namespace tether {
 // The followed operator changes ("" = none).
 struct TargetChange {
   std::string operator_name;
+  // Identity templates (L2-normalised embeddings) for the tracker's evidence.
+  std::vector<std::vector<float>> face_templates;
+  std::vector<std::vector<float>> body_templates;
 };
 
 struct SourceEvent {
@@ -39,6 +43,10 @@ class SourceInterface {
   virtual bool in_dispatch_order() const { return false; }
   // Largest capture-to-available latency of its sensors (the reorder window).
   virtual absl::Duration max_latency() const = 0;
+  // For a recording: the source it was recorded from ("simulator", ...).
+  virtual std::string recorded_source() const { return ""; }
+  // The operator a simulated scene follows from the start, with templates.
+  virtual std::optional<TargetChange> SimulatedOperator() const { return std::nullopt; }
 };
 
 // The built-in simulator (server/sim) as a source.

@@ -19,8 +19,9 @@ struct OperatorRecord {
   std::string id;            // [a-z][a-z0-9-]{0,62}
   std::string display_name;  // 1-128 characters
   absl::Time create_time;
-  int face_templates = 0;
-  int body_templates = 0;
+  // Biometric templates: L2-normalised embeddings only, never images.
+  std::vector<std::vector<float>> face_templates;
+  std::vector<std::vector<float>> body_templates;
 };
 
 class OperatorStoreInterface {

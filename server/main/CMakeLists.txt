@@ -1,10 +1,12 @@
 # `tether`: the command-line tools (subcommands in tether_main.cc).
 add_executable(tether tether_main.cc)
-target_link_libraries(tether PRIVATE tether_tools tether_recording absl::span)
+target_link_libraries(tether PRIVATE tether_tools tether_recording tether_evaluation absl::span)
 tether_set_warnings(tether)
 
 # Smoke run of the design tool with the built-in defaults.
 add_test(NAME tether_uncertainty_cli COMMAND tether uncertainty --at 4,0 --at 6,-2)
+# Smoke run of the accuracy evaluation (docs/accuracy.md).
+add_test(NAME tether_evaluate_cli COMMAND tether evaluate --scenario straight_walk --duration 10)
 
 # `tetherd`: the service.
 add_executable(tetherd tetherd_main.cc)

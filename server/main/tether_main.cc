@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "absl/types/span.h"
+#include "server/evaluation/evaluate_command.h"
 #include "server/recording/recording_command.h"
 #include "server/tools/uncertainty.h"
 
@@ -29,6 +30,8 @@ constexpr Subcommand kSubcommands[] = {
      &tether::tools::RunUncertaintyCommand},
     {"recording", "print a tetherd recording as JSON lines (recording dump FILE)",
      &tether::recording::RunRecordingCommand},
+    {"evaluate", "accuracy of the sensors, per-frame fusion and tracker on simulated scenarios",
+     &tether::evaluation::RunEvaluateCommand},
 };
 
 void PrintUsage(std::ostream& out) {

@@ -29,6 +29,7 @@
 #include "server/engine/engine.h"
 #include "server/identity/operator_store.h"
 #include "server/service/tracker_service.h"
+#include "server/sim/simulator.h"
 
 ABSL_FLAG(std::string, config, "", "YAML configuration file (default: built-in simulator)");
 ABSL_FLAG(std::string, listen, "", "address to serve on (default: service.listen, 127.0.0.1:50051)");
@@ -80,24 +81,32 @@ int Main(int argc, char** argv) {
 
   // The source.
   std::unique_ptr<SourceInterface> source;
+  std::optional<TargetChange> sim_operator;
   bool simulated = false;
   double speed = 1.0;
   if (const std::string replay = absl::GetFlag(FLAGS_replay); !replay.empty()) {
     auto s = MakeReplaySource(replay);
     if (!s.ok()) return Fail(std::string(s.status().message()));
     source = std::move(*s);
+    // A simulator recording replays with the calibration it ran with.
+    if (source->recorded_source() == "simulator") sim::CalibrateForSimulator(&config);
     speed = absl::GetFlag(FLAGS_replay_speed);
     if (!(speed >= 0)) return Fail("--replay_speed: must be >= 0");
   } else if (config.source == config::SourceKind::kSimulator) {
+    // The simulated robot is calibrated (anchors without an offset model get
+    // the simulated sensor's).
+    sim::CalibrateForSimulator(&config);
     auto s = MakeSimulatorSource(config, absl::Now());
     if (!s.ok()) return Fail(std::string(s.status().message()));
     source = std::move(*s);
+    sim_operator = source->SimulatedOperator();
     simulated = true;
     speed = config.simulator.realtime_factor;
   } else if (config.source == config::SourceKind::kReplay) {
     auto s = MakeReplaySource(config.replay_file);
     if (!s.ok()) return Fail(std::string(s.status().message()));
     source = std::move(*s);
+    if (source->recorded_source() == "simulator") sim::CalibrateForSimulator(&config);
   } else {
     return Fail("source: serial sensors are not available in this build yet");
   }
@@ -111,11 +120,14 @@ int Main(int argc, char** argv) {
   if (!engine.ok()) return Fail(std::string(engine.status().message()));
 
   identity::InMemoryOperatorStore operators;
-  if (simulated) {
-    // The simulated operator is enrolled and followed from the start, so a
-    // subscriber sees poses at once.
-    operators.Create({kSimOperatorId, "Simulated operator", absl::Now(), 0, 0}).IgnoreError();
-    (*engine)->SetTarget(identity::OperatorName(kSimOperatorId));
+  if (simulated && sim_operator) {
+    // The simulated operator is enrolled (with the scene's identity
+    // templates) and followed from the start, so a subscriber sees poses at once.
+    identity::OperatorRecord record{kSimOperatorId, "Simulated operator", absl::Now(),
+                                    sim_operator->face_templates, sim_operator->body_templates};
+    operators.Create(record).IgnoreError();
+    (*engine)->SetTarget(identity::OperatorName(kSimOperatorId), record.face_templates,
+                         record.body_templates);
   }
 
   service::ServiceOptions service_options;

@@ -21,6 +21,7 @@ enum class TargetState {
   kReacquiring,
   kLost,
   kNoTarget,
+  kSearching,  // an operator is selected, no track of them yet
 };
 const char* TargetStateName(TargetState s);
 
@@ -43,6 +44,12 @@ struct TargetEstimate {
   std::string operator_name;  // "operators/{id}" or ""
   double identity_confidence = 0.0;
   std::vector<SourceFix> sources;
+  std::string state_reason;    // why the state is what it is
+  bool state_changed = false;  // first estimate in this state
+  // The same estimate in the odometry frame O (equal to R without odometry).
+  std::optional<models::Gaussian2> odom_position;
+  std::optional<Eigen::Vector2d> odom_velocity;
+  uint64_t track_id = 0;  // 0 = none
 };
 
 struct TrackEstimate {

@@ -17,6 +17,7 @@ const char* TargetStateName(TargetState s) {
     case TargetState::kReacquiring: return "reacquiring";
     case TargetState::kLost: return "lost";
     case TargetState::kNoTarget: return "no_target";
+    case TargetState::kSearching: return "searching";
   }
   return "unknown";
 }

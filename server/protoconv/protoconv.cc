@@ -48,6 +48,7 @@ v1::TargetState ToProto(TargetState s) {
     case TargetState::kReacquiring: return v1::TARGET_STATE_REACQUIRING;
     case TargetState::kLost: return v1::TARGET_STATE_LOST;
     case TargetState::kNoTarget: return v1::TARGET_STATE_NO_TARGET;
+    case TargetState::kSearching: return v1::TARGET_STATE_SEARCHING;
   }
   return v1::TARGET_STATE_UNSPECIFIED;
 }
@@ -64,6 +65,17 @@ void ToProto(const TargetEstimate& e, bool include_sources, v1::TargetPose* out)
   out->set_state(ToProto(e.state));
   out->set_operator_(e.operator_name);
   out->set_identity_confidence(e.identity_confidence);
+  out->set_state_reason(e.state_reason);
+  out->set_state_changed(e.state_changed);
+  if (e.odom_position) {
+    ToProto(*e.odom_position, out->mutable_odom_position_m(),
+            out->mutable_odom_position_covariance_m2());
+  }
+  if (e.odom_velocity) {
+    out->mutable_odom_velocity_mps()->set_x(e.odom_velocity->x());
+    out->mutable_odom_velocity_mps()->set_y(e.odom_velocity->y());
+  }
+  if (e.track_id != 0) out->set_track(TrackName(e.track_id));
   if (!include_sources) return;
   for (const SourceFix& s : e.sources) {
     v1::SourceEstimate* p = out->add_sources();

@@ -50,8 +50,8 @@ void ToProto(const identity::OperatorRecord& r, v1::Operator* out) {
   out->set_name(identity::OperatorName(r.id));
   out->set_display_name(r.display_name);
   *out->mutable_create_time() = protoconv::ToProto(r.create_time);
-  out->set_face_templates(r.face_templates);
-  out->set_body_templates(r.body_templates);
+  out->set_face_templates(static_cast<int32_t>(r.face_templates.size()));
+  out->set_body_templates(static_cast<int32_t>(r.body_templates.size()));
 }
 
 // A stream refused before it started: finishes at once with `status`.
@@ -386,7 +386,7 @@ grpc::ServerUnaryReactor* TrackerService::CreateOperator(grpc::CallbackServerCon
     return Reply(ctx, Invalid(absl::StrCat("operator.display_name: must be 1-128 characters, got ",
                                            characters)));
   }
-  identity::OperatorRecord record{req->operator_id(), display, absl::Now(), 0, 0};
+  identity::OperatorRecord record{req->operator_id(), display, absl::Now(), {}, {}};
   s = operators_->Create(record);
   if (!s.ok()) return Reply(ctx, ToGrpc(s));
   ToProto(record, resp);
@@ -469,7 +469,7 @@ grpc::ServerUnaryReactor* TrackerService::SetTarget(grpc::CallbackServerContext*
   if (!id.ok()) return Reply(ctx, ToGrpc(id.status()));
   auto record = operators_->Get(*id);
   if (!record.ok()) return Reply(ctx, ToGrpc(record.status()));
-  engine_->SetTarget(req->operator_());
+  engine_->SetTarget(req->operator_(), record->face_templates, record->body_templates);
   *resp = CurrentTarget();
   return Reply(ctx, grpc::Status::OK);
 }
@@ -590,6 +590,10 @@ grpc::ServerUnaryReactor* TrackerService::GetSystemStatus(grpc::CallbackServerCo
     }
   }
   resp->set_fusion_rejections(status.fusion_rejections);
+  resp->set_gated_uwb(status.gated_uwb);
+  resp->set_gated_camera(status.gated_camera);
+  resp->set_late_measurements(status.late_measurements);
+  resp->set_tracks(status.tracks);
   {
     absl::MutexLock lock(&mu_);
     resp->set_poses_published(poses_published_);

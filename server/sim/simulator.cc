@@ -10,6 +10,21 @@
 #include "server/common/status_macros.h"
 
 namespace tether::sim {
+
+models::RangeOffsetModel BuiltInRangeOffset(size_t anchor) {
+  models::RangeOffsetModel model;
+  model.polynomial = anchor == 0   ? std::vector<double>{0.02, 0.004}
+                     : anchor == 1 ? std::vector<double>{-0.01, 0.006}
+                                   : std::vector<double>{0.0, 0.005};
+  return model;
+}
+
+void CalibrateForSimulator(config::TetherConfig* config) {
+  for (size_t i = 0; i < config->uwb.anchors.size(); ++i) {
+    if (config->uwb.anchors[i].offset.empty()) config->uwb.anchors[i].offset = BuiltInRangeOffset(i);
+  }
+}
+
 namespace {
 
 // Stream labels for DeriveSeed (the scene uses others, scenarios.cc).
@@ -236,11 +251,7 @@ absl::StatusOr<std::unique_ptr<Simulator>> Simulator::Create(const config::Tethe
     } else if (!config.uwb.anchors[i].offset.empty()) {
       sim->true_offsets_.push_back(config.uwb.anchors[i].offset);
     } else {
-      models::RangeOffsetModel model;
-      model.polynomial = i == 0 ? std::vector<double>{0.02, 0.004}
-                         : i == 1 ? std::vector<double>{-0.01, 0.006}
-                                  : std::vector<double>{0.0, 0.005};
-      sim->true_offsets_.push_back(model);
+      sim->true_offsets_.push_back(BuiltInRangeOffset(i));
     }
   }
   sim->channels_.assign(n_anchors, AnchorChannel());

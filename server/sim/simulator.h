@@ -123,6 +123,17 @@ struct SimulatorOptions {
   bool ground_truth_every_uwb_cycle = false;  // default: at the camera's capture times
 };
 
+// The simulated UWB sensor's systematic offset of anchor `anchor` when the
+// configuration gives none (anchors[0] generic +0.02 + 0.004 d, anchors[1]
+// master -0.01 + 0.006 d, others 0.005 d, metres).
+models::RangeOffsetModel BuiltInRangeOffset(size_t anchor);
+
+// Gives every anchor without an offset model the built-in one: the
+// configuration of a robot calibrated against the simulated sensor (what
+// `tether calibrate uwb` would write). The simulator then uses the same
+// models as its truth, and the service's correction cancels them.
+void CalibrateForSimulator(config::TetherConfig* config);
+
 // COCO-18 keypoints (measurements.h order) of a person standing at `p_R` on a
 // floor at height `floor_z_R_m`, facing `yaw_rad`, in R [m].
 std::array<Eigen::Vector3d, kNumKeypoints> SkeletonKeypoints(const Eigen::Vector2d& p_R,

@@ -54,7 +54,8 @@ def test_recording_contents(recordings):
     # 4 s of simulation: UWB at 50 Hz, camera at 15 Hz, one pose per UWB update.
     assert 190 <= k["uwb"] <= 210, k
     assert 50 <= k["detections"] <= 65, k
-    assert k["target_pose"] == k["uwb"], k
+    # UWB cycles publish; a camera frame publishes only while no UWB is fresh.
+    assert k["uwb"] <= k["target_pose"] <= k["uwb"] + k["detections"], k
     assert k["ground_truth"] > 0, k
     assert k["set_target"] >= 1, k
     first_target = next(r.set_target for r in records if r.HasField("set_target"))

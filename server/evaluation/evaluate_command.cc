@@ -1,0 +1,177 @@
+#include "server/evaluation/evaluate_command.h"
+
+#include <algorithm>
+#include <cmath>
+#include <fstream>
+#include <limits>
+#include <optional>
+
+#include "absl/status/status.h"
+#include "absl/strings/match.h"
+#include "absl/strings/numbers.h"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_join.h"
+#include "server/config/config.h"
+#include "server/evaluation/evaluation.h"
+#include "server/sim/scenarios.h"
+
+namespace tether::evaluation {
+namespace {
+
+std::vector<std::string> KnownScenarios() {
+  std::vector<std::string> names;
+  for (const sim::ScenarioInfo& s : sim::Scenarios()) names.push_back(s.name);
+  return names;
+}
+
+}  // namespace
+
+std::string EvaluateUsage() {
+  return absl::StrCat(
+      "Usage: tether evaluate [--scenario NAME ...] [--seed N] [--duration S]\n"
+      "                       [--config FILE] [--markdown FILE]\n"
+      "Runs simulator scenarios as fast as possible and prints one JSON object per\n"
+      "scenario per line: sensor, per-frame fusion and tracker accuracy against the\n"
+      "ground truth, and the accuracy targets (docs/accuracy.md).\n\n"
+      "  --scenario NAME  a scenario to run (repeatable; default: all of ",
+      absl::StrJoin(KnownScenarios(), ", "),
+      ")\n"
+      "  --seed N         simulator seed (default 1)\n"
+      "  --duration S     simulated seconds per scenario (default 60)\n"
+      "  --config FILE    configuration file (default: the built-in defaults)\n"
+      "  --markdown FILE  also write the whole report as Markdown\n"
+      "  --help           this text\n");
+}
+
+absl::StatusOr<EvaluateArgs> ParseEvaluateArgs(absl::Span<const std::string> args) {
+  EvaluateArgs parsed;
+  bool seen_seed = false, seen_duration = false, seen_config = false, seen_markdown = false;
+  for (size_t i = 0; i < args.size(); ++i) {
+    const std::string& arg = args[i];
+    if (arg == "--help" || arg == "-h") {
+      parsed.help = true;
+      continue;
+    }
+    std::string name = arg;
+    std::optional<std::string> value;
+    if (absl::StartsWith(arg, "--")) {
+      const size_t eq = arg.find('=');
+      if (eq != std::string::npos) {
+        name = arg.substr(0, eq);
+        value = arg.substr(eq + 1);
+      }
+    }
+    if (name != "--scenario" && name != "--seed" && name != "--duration" && name != "--config" &&
+        name != "--markdown") {
+      if (absl::StartsWith(arg, "-")) {
+        return absl::InvalidArgumentError(absl::StrCat("unknown flag \"", arg, "\""));
+      }
+      return absl::InvalidArgumentError(absl::StrCat("unexpected argument \"", arg, "\""));
+    }
+    if (!value) {
+      if (i + 1 >= args.size()) {
+        return absl::InvalidArgumentError(absl::StrCat(name, ": missing value"));
+      }
+      value = args[++i];
+    }
+    if (value->empty()) return absl::InvalidArgumentError(absl::StrCat(name, ": missing value"));
+    auto once = [&](bool* seen) -> absl::Status {
+      if (*seen) return absl::InvalidArgumentError(absl::StrCat(name, ": given more than once"));
+      *seen = true;
+      return absl::OkStatus();
+    };
+    if (name == "--scenario") {
+      const std::vector<std::string> known = KnownScenarios();
+      if (std::find(known.begin(), known.end(), *value) == known.end()) {
+        return absl::InvalidArgumentError(absl::StrCat(
+            "--scenario \"", *value, "\": unknown scenario; known: ", absl::StrJoin(known, ", ")));
+      }
+      parsed.scenarios.push_back(*value);
+    } else if (name == "--seed") {
+      if (absl::Status s = once(&seen_seed); !s.ok()) return s;
+      uint64_t seed = 0;
+      if (absl::StartsWith(*value, "-") || absl::StartsWith(*value, "+") ||
+          !absl::SimpleAtoi(*value, &seed) ||
+          seed > static_cast<uint64_t>(std::numeric_limits<int64_t>::max())) {
+        return absl::InvalidArgumentError(absl::StrCat(
+            "--seed \"", *value, "\": expected an integer in [0, 2^63 - 1] (e.g. --seed 1)"));
+      }
+      parsed.seed = seed;
+    } else if (name == "--duration") {
+      if (absl::Status s = once(&seen_duration); !s.ok()) return s;
+      double d = 0.0;
+      if (!absl::SimpleAtod(*value, &d) || !std::isfinite(d) || !(d > 0.0)) {
+        return absl::InvalidArgumentError(absl::StrCat(
+            "--duration \"", *value,
+            "\": expected a positive number of simulated seconds (e.g. --duration 60)"));
+      }
+      parsed.duration_s = d;
+    } else if (name == "--config") {
+      if (absl::Status s = once(&seen_config); !s.ok()) return s;
+      parsed.config_path = *value;
+    } else {
+      if (absl::Status s = once(&seen_markdown); !s.ok()) return s;
+      parsed.markdown_path = *value;
+    }
+  }
+  if (parsed.scenarios.empty()) parsed.scenarios = KnownScenarios();
+  return parsed;
+}
+
+int RunEvaluateCommand(absl::Span<const std::string> args, std::ostream& out, std::ostream& err) {
+  const absl::StatusOr<EvaluateArgs> parsed = ParseEvaluateArgs(args);
+  if (!parsed.ok()) {
+    err << "tether evaluate: " << parsed.status().message() << "\n"
+        << "Run 'tether evaluate --help' for usage.\n";
+    return 2;
+  }
+  if (parsed->help) {
+    out << EvaluateUsage();
+    return 0;
+  }
+  config::TetherConfig base = config::DefaultConfig();
+  if (!parsed->config_path.empty()) {
+    absl::StatusOr<config::TetherConfig> loaded = config::LoadConfigFile(parsed->config_path);
+    if (!loaded.ok()) {
+      err << "tether evaluate: --config " << parsed->config_path << ": ";
+      if (absl::IsInvalidArgument(loaded.status())) {
+        err << "the configuration has problems:\n" << loaded.status().message() << "\n";
+      } else {
+        err << loaded.status().message() << "\n";
+      }
+      return 2;
+    }
+    base = *std::move(loaded);
+  }
+
+  std::vector<ScenarioResult> results;
+  for (const std::string& scenario : parsed->scenarios) {
+    EvaluationOptions options;
+    options.scenario = scenario;
+    options.seed = parsed->seed;
+    options.duration_s = parsed->duration_s;
+    absl::StatusOr<ScenarioResult> result = RunScenario(base, options);
+    if (!result.ok()) {
+      err << "tether evaluate: scenario " << scenario << ": " << result.status().message() << "\n";
+      return absl::IsInvalidArgument(result.status()) ? 2 : 1;
+    }
+    out << ScenarioJson(*result) << "\n";
+    out.flush();
+    results.push_back(*std::move(result));
+  }
+
+  if (!parsed->markdown_path.empty()) {
+    std::vector<std::string> words = {"tether", "evaluate"};
+    words.insert(words.end(), args.begin(), args.end());
+    std::ofstream md(parsed->markdown_path, std::ios::binary | std::ios::trunc);
+    md << MarkdownReport(results, absl::StrJoin(words, " "));
+    md.close();
+    if (!md) {
+      err << "tether evaluate: --markdown " << parsed->markdown_path << ": cannot write the file\n";
+      return 1;
+    }
+  }
+  return 0;
+}
+
+}  // namespace tether::evaluation

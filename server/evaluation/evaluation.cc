@@ -1,0 +1,1099 @@
+#include "server/evaluation/evaluation.h"
+
+#include <algorithm>
+#include <cmath>
+#include <memory>
+#include <utility>
+
+#include "Eigen/Cholesky"
+#include "absl/status/status.h"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "absl/strings/str_join.h"
+#include "server/common/status_macros.h"
+#include "server/engine/ordered_queue.h"
+#include "server/engine/pipeline.h"
+#include "server/models/camera.h"
+#include "server/models/uwb.h"
+#include "server/sim/scenarios.h"
+#include "server/sim/simulator.h"
+#include "server/tools/json_writer.h"
+#include "server/tracking/tracker.h"
+
+namespace tether::evaluation {
+namespace {
+
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+// The followed operator's resource name and the simulator's id for them.
+constexpr char kOperatorName[] = "operators/sim-operator";
+constexpr char kOperatorId[] = "operator";
+// Camera-only oracle association radius [m].
+constexpr double kCameraOracleRadiusM = 1.0;
+// Identity classification radius [m].
+constexpr double kIdentityRadiusM = 0.7;
+// Tracker outputs farther than this in time from a paired instant do not match it.
+constexpr absl::Duration kPairingTolerance = absl::Milliseconds(10);
+// Margin of the per-frame pipeline's reorder window over the camera latency
+// (as server/engine/simulator_source.cc).
+constexpr absl::Duration kReorderMargin = absl::Milliseconds(20);
+// Simulation slice per Step.
+constexpr absl::Duration kStepSlice = absl::Seconds(1);
+// Targets.
+constexpr double kTrackerVsFusionRatio = 0.7;
+constexpr double kCoverageMin = 0.93;
+constexpr double kCoverageMax = 0.97;
+constexpr double kReacquireMaxS = 1.0;
+
+// Every TargetState, in enum order (a new state must be added here and to
+// kNumTargetStates, or it is counted in the total but in no fraction).
+constexpr std::array<TargetState, kNumTargetStates> kAllStates = {
+    TargetState::kTracking, TargetState::kUwbOnly,     TargetState::kCameraOnly,
+    TargetState::kCoasting, TargetState::kReacquiring, TargetState::kLost,
+    TargetState::kNoTarget, TargetState::kSearching};
+
+int StateIndex(TargetState s) {
+  for (int i = 0; i < kNumTargetStates; ++i) {
+    if (kAllStates[i] == s) return i;
+  }
+  return -1;
+}
+
+const char* kVariantNames[2] = {"ranges", "closed_form"};
+
+}  // namespace
+
+// ---------------------------------------------------------------------------
+// Accumulators.
+
+void RmseAccumulator::Add(const Eigen::Vector2d& error) {
+  ++count_;
+  sum_xx_ += error.x() * error.x();
+  sum_yy_ += error.y() * error.y();
+}
+
+double RmseAccumulator::x() const {
+  return count_ > 0 ? std::sqrt(sum_xx_ / static_cast<double>(count_)) : kNaN;
+}
+double RmseAccumulator::y() const {
+  return count_ > 0 ? std::sqrt(sum_yy_ / static_cast<double>(count_)) : kNaN;
+}
+double RmseAccumulator::total() const {
+  return count_ > 0 ? std::sqrt((sum_xx_ + sum_yy_) / static_cast<double>(count_)) : kNaN;
+}
+
+void ConsistencyAccumulator::Add(const Eigen::Vector2d& error, const Eigen::Matrix2d& cov) {
+  if (!error.allFinite() || !cov.allFinite()) {
+    ++invalid_;
+    return;
+  }
+  const Eigen::Matrix2d sym = 0.5 * (cov + cov.transpose());
+  const Eigen::LDLT<Eigen::Matrix2d> ldlt(sym);
+  if (ldlt.info() != Eigen::Success || !ldlt.isPositive() || !(ldlt.vectorD().minCoeff() > 0.0)) {
+    ++invalid_;
+    return;
+  }
+  const double nees = error.dot(ldlt.solve(error));
+  if (!std::isfinite(nees)) {
+    ++invalid_;
+    return;
+  }
+  ++count_;
+  sum_nees_ += nees;
+  if (nees <= kChiSquare2At95) ++inside_;
+}
+
+double ConsistencyAccumulator::mean_nees() const {
+  return count_ > 0 ? sum_nees_ / static_cast<double>(count_) : kNaN;
+}
+double ConsistencyAccumulator::coverage95() const {
+  return count_ > 0 ? static_cast<double>(inside_) / static_cast<double>(count_) : kNaN;
+}
+
+Identity ClassifyEstimate(const Eigen::Vector2d& p_R, const GroundTruth& truth, double radius_m) {
+  Identity label = Identity::kNobody;
+  double best = radius_m;
+  for (const GroundTruth::Person& person : truth.people) {
+    const double d = (person.p_R - p_R).norm();
+    if (d <= best) {
+      // Strictly nearer wins; on an exact tie the operator keeps it.
+      if (d < best || label == Identity::kNobody || person.is_operator) {
+        label = person.is_operator ? Identity::kOperator : Identity::kBystander;
+      }
+      best = d;
+    }
+  }
+  return label;
+}
+
+void SwitchCounter::Add(Identity label, bool near_operator) {
+  ++total_;
+  if (label == Identity::kNobody) return;
+  if (label == Identity::kOperator) {
+    ++operator_;
+  } else {
+    ++bystander_;
+    if (last_ == Identity::kOperator) {
+      ++switches_;
+      if (!near_operator) ++clear_switches_;
+    }
+  }
+  last_ = label;
+}
+
+bool NearOperator(const Eigen::Vector2d& p_R, const GroundTruth& truth, double radius_m) {
+  for (const GroundTruth::Person& person : truth.people) {
+    if (person.is_operator && (person.p_R - p_R).norm() <= radius_m) return true;
+  }
+  return false;
+}
+
+void ReacquisitionTimer::AddVisibility(absl::Time t, bool in_view) {
+  samples_.push_back({t, in_view});
+}
+
+void ReacquisitionTimer::AddOutput(absl::Time measurement_time, absl::Time available_time,
+                                   TargetState state) {
+  if (state == TargetState::kTracking) tracking_.push_back({measurement_time, available_time});
+}
+
+ReacquisitionTimer::Result ReacquisitionTimer::Compute() const {
+  Result result;
+  std::vector<Sample> samples = samples_;
+  std::stable_sort(samples.begin(), samples.end(),
+                   [](const Sample& a, const Sample& b) { return a.t < b.t; });
+  if (samples.empty()) return result;
+  const absl::Time last_sample = samples.back().t;
+
+  // Each return: its time and the end of its in-view interval (the first
+  // out-of-view sample after it, or infinite future).
+  struct Return {
+    absl::Time t;
+    absl::Time end;
+  };
+  std::vector<Return> returns;
+  std::optional<absl::Time> out_since;  // first out-of-view sample of the current absence
+  bool in_view = false;
+  for (size_t i = 0; i < samples.size(); ++i) {
+    const Sample& s = samples[i];
+    if (!s.in_view) {
+      if (in_view || i == 0) out_since = s.t;
+      in_view = false;
+      continue;
+    }
+    if (!in_view && out_since && s.t - *out_since >= min_absence_) {
+      Return r{s.t, absl::InfiniteFuture()};
+      for (size_t j = i + 1; j < samples.size(); ++j) {
+        if (!samples[j].in_view) {
+          r.end = samples[j].t;
+          break;
+        }
+      }
+      returns.push_back(r);
+    }
+    in_view = true;
+    out_since.reset();
+  }
+
+  for (const Return& r : returns) {
+    std::optional<absl::Time> first;
+    for (const Output& o : tracking_) {
+      if (o.measurement_time < r.t || o.measurement_time >= r.end) continue;
+      if (!first || o.available_time < *first) first = o.available_time;
+    }
+    if (first) {
+      ++result.returns;
+      ++result.reacquired;
+      result.times_s.push_back(absl::ToDoubleSeconds(*first - r.t));
+    } else if (r.end == absl::InfiniteFuture() && last_sample - r.t < censor_window_) {
+      ++result.censored;
+    } else {
+      ++result.returns;
+      ++result.missed;
+    }
+  }
+  if (!result.times_s.empty()) {
+    double sum = 0.0, max = 0.0;
+    for (double t : result.times_s) {
+      sum += t;
+      max = std::max(max, t);
+    }
+    result.mean_s = sum / static_cast<double>(result.times_s.size());
+    result.max_s = max;
+  }
+  return result;
+}
+
+void StateCounter::Add(TargetState s) {
+  const int i = StateIndex(s);
+  if (i >= 0) ++counts_[i];
+  ++total_;
+}
+
+double StateCounter::fraction(TargetState s) const {
+  const int i = StateIndex(s);
+  if (total_ == 0 || i < 0) return kNaN;
+  return static_cast<double>(counts_[i]) / static_cast<double>(total_);
+}
+
+Rmse ToRmse(const RmseAccumulator& a) {
+  Rmse r;
+  r.n = a.count();
+  r.x_m = a.x();
+  r.y_m = a.y();
+  r.total_m = a.total();
+  return r;
+}
+
+Consistency ToConsistency(const ConsistencyAccumulator& a) {
+  Consistency c;
+  c.n = a.count();
+  c.invalid = a.invalid();
+  c.mean_nees = a.mean_nees();
+  c.coverage95 = a.coverage95();
+  return c;
+}
+
+// ---------------------------------------------------------------------------
+// Configuration.
+
+config::TetherConfig EvaluationConfig(const config::TetherConfig& base,
+                                      const EvaluationOptions& options) {
+  config::TetherConfig config = base;
+  config.source = config::SourceKind::kSimulator;
+  config.simulator.scenario = options.scenario;
+  config.simulator.seed = options.seed;
+  config.simulator.duration_s = options.duration_s;
+  config.simulator.realtime_factor = 0.0;
+  sim::CalibrateForSimulator(&config);
+  return config;
+}
+
+// ---------------------------------------------------------------------------
+// Running.
+
+namespace {
+
+// One published estimate and when a consumer had it.
+struct Output {
+  absl::Time available_time;
+  TargetEstimate estimate;
+};
+
+const GroundTruth::Person* FindOperator(const GroundTruth& truth) {
+  for (const GroundTruth::Person& p : truth.people) {
+    if (p.is_operator) return &p;
+  }
+  return nullptr;
+}
+
+// The operator's true position at t, in R.
+Eigen::Vector2d OperatorAt(const sim::Simulator& sim, absl::Time t) {
+  const GroundTruth truth = sim.TruthAt(t);
+  const GroundTruth::Person* op = FindOperator(truth);
+  return op != nullptr ? op->p_R : Eigen::Vector2d(kNaN, kNaN);
+}
+
+// Where the simulator looks to decide whether a person is in view: the point on
+// the person's vertical axis at the camera's height (server/sim/simulator.cc).
+bool OperatorInView(const config::TetherConfig& config, const Eigen::Vector2d& p_R) {
+  const double camera_z = config.camera.X_RC.translation().z();
+  return models::InFieldOfView(config.camera, Eigen::Vector3d(p_R.x(), p_R.y(), camera_z));
+}
+
+// UWB alone: the closed-form fix of anchors[0] and anchors[1] on the corrected
+// ranges; of the mirror solutions the one nearest the truth (oracle side).
+// `los` also gets the cycles where no range is flagged obstructed.
+struct SensorAccumulator {
+  RmseAccumulator rmse;
+  ConsistencyAccumulator consistency;
+  void Add(const models::Gaussian2& fix, const Eigen::Vector2d& truth) {
+    rmse.Add(fix.mean - truth);
+    consistency.Add(fix.mean - truth, fix.cov);
+  }
+};
+
+void ScoreUwbAlone(const config::TetherConfig& config, const UwbRanging& r,
+                   const Eigen::Vector2d& truth, SensorAccumulator* acc, SensorAccumulator* los,
+                   int64_t* unsolved) {
+  const auto& anchors = config.uwb.anchors;
+  if (r.ranges.size() != anchors.size()) {
+    ++*unsolved;
+    return;
+  }
+  models::CorrectedRange c[2];
+  for (int i = 0; i < 2; ++i) {
+    auto corrected = models::CorrectRange(anchors[i], config.uwb.obstruction, r.ranges[i]);
+    if (!corrected.ok() || corrected->dropped) {
+      ++*unsolved;
+      return;
+    }
+    c[i] = *corrected;
+  }
+  auto fix =
+      models::SolveTwoAnchors(config.uwb, c[0].range_m, c[1].range_m, c[0].sigma_m, c[1].sigma_m);
+  if (!fix.ok()) {
+    ++*unsolved;
+    return;
+  }
+  const bool front = (fix->front.mean - truth).norm() <= (fix->back.mean - truth).norm();
+  const models::Gaussian2& chosen = front ? fix->front : fix->back;
+  acc->Add(chosen, truth);
+  if (!c[0].obstructed && !c[1].obstructed) los->Add(chosen, truth);
+}
+
+// Camera alone: the person fix nearest the truth, when within the oracle radius.
+void ScoreCameraAlone(const config::TetherConfig& config, const PersonDetections& d,
+                      const Eigen::Vector2d& truth, SensorAccumulator* acc) {
+  std::optional<models::Gaussian2> best;
+  double best_d = kCameraOracleRadiusM;
+  for (const PersonDetection& person : d.people) {
+    std::vector<models::PixelMeasurement> keypoints;
+    keypoints.reserve(person.keypoints.size());
+    for (const Keypoint& k : person.keypoints) keypoints.push_back(k.measurement);
+    auto fix = models::PersonFromKeypoints(config.camera, keypoints);
+    if (!fix.ok()) continue;
+    const double dist = (fix->ground_R.mean - truth).norm();
+    if (dist <= best_d) {
+      best_d = dist;
+      best = fix->ground_R;
+    }
+  }
+  if (best) acc->Add(*best, truth);
+}
+
+struct VisibilitySample {
+  absl::Time t;
+  bool in_view;
+};
+
+EstimatorResult ScoreEstimator(const sim::Simulator& sim, const std::vector<Output>& outputs,
+                               const std::vector<VisibilitySample>& visibility) {
+  EstimatorResult result;
+  RmseAccumulator rmse;
+  ConsistencyAccumulator consistency;
+  SwitchCounter switches;
+  ReacquisitionTimer reacquisition;
+  StateCounter states;
+  for (const VisibilitySample& v : visibility) reacquisition.AddVisibility(v.t, v.in_view);
+  for (const Output& o : outputs) {
+    const TargetEstimate& e = o.estimate;
+    states.Add(e.state);
+    reacquisition.AddOutput(e.measurement_time, o.available_time, e.state);
+    if (!e.position) continue;
+    const GroundTruth truth = sim.TruthAt(e.measurement_time);
+    const GroundTruth::Person* op = FindOperator(truth);
+    if (op == nullptr) continue;
+    const Eigen::Vector2d error = e.position->mean - op->p_R;
+    rmse.Add(error);
+    consistency.Add(error, e.position->cov);
+    switches.Add(ClassifyEstimate(e.position->mean, truth, kIdentityRadiusM),
+                 NearOperator(e.position->mean, truth, kIdentityRadiusM));
+  }
+  result.outputs = static_cast<int64_t>(outputs.size());
+  result.with_position = rmse.count();
+  result.all = ToRmse(rmse);
+  result.consistency = ToConsistency(consistency);
+  result.identity.switches = switches.switches();
+  result.identity.clear_switches = switches.clear_switches();
+  result.identity.labelled = switches.labelled();
+  result.identity.on_bystander = switches.on_bystander();
+  result.reacquisition = reacquisition.Compute();
+  for (int i = 0; i < kNumTargetStates; ++i)
+    result.time_in_state[i] = states.fraction(kAllStates[i]);
+  return result;
+}
+
+const SourceFix* FindSource(const TargetEstimate& e, SourceFix::Sensor sensor) {
+  for (const SourceFix& s : e.sources) {
+    if (s.sensor == sensor && s.used) return &s;
+  }
+  return nullptr;
+}
+
+// The per-frame pipeline's paired instants: TRACKING outputs with a position
+// and both sources used.
+std::vector<absl::Time> ScorePaired(const sim::Simulator& sim, const std::vector<Output>& outputs,
+                                    PerFrameResult* result) {
+  std::vector<absl::Time> instants;
+  RmseAccumulator fused, uwb, camera;
+  double gap_sum = 0.0;
+  for (const Output& o : outputs) {
+    const TargetEstimate& e = o.estimate;
+    if (e.state != TargetState::kTracking || !e.position) continue;
+    const SourceFix* u = FindSource(e, SourceFix::Sensor::kUwb);
+    const SourceFix* c = FindSource(e, SourceFix::Sensor::kCamera);
+    if (u == nullptr || c == nullptr) continue;
+    instants.push_back(e.measurement_time);
+    fused.Add(e.position->mean - OperatorAt(sim, e.measurement_time));
+    uwb.Add(u->estimate.mean - OperatorAt(sim, u->measurement_time));
+    camera.Add(c->estimate.mean - OperatorAt(sim, c->measurement_time));
+    gap_sum += absl::ToDoubleSeconds(absl::AbsDuration(u->measurement_time - c->measurement_time));
+  }
+  result->fused = ToRmse(fused);
+  result->uwb_source = ToRmse(uwb);
+  result->camera_source = ToRmse(camera);
+  result->mean_pairing_gap_s =
+      instants.empty() ? kNaN : gap_sum / static_cast<double>(instants.size());
+  return instants;
+}
+
+// Tracker RMSE at the paired instants.
+void ScoreAtPaired(const sim::Simulator& sim, const std::vector<Output>& outputs,
+                   const std::vector<absl::Time>& instants, TrackerResult* result) {
+  // Outputs by measurement time; publication order kept among equal times.
+  std::vector<const Output*> sorted;
+  sorted.reserve(outputs.size());
+  for (const Output& o : outputs) sorted.push_back(&o);
+  std::stable_sort(sorted.begin(), sorted.end(), [](const Output* a, const Output* b) {
+    return a->estimate.measurement_time < b->estimate.measurement_time;
+  });
+  auto time_of = [&](size_t i) { return sorted[i]->estimate.measurement_time; };
+  RmseAccumulator acc;
+  for (const absl::Time t : instants) {
+    // First output at or after t, and the last one before it.
+    const auto after = std::lower_bound(
+        sorted.begin(), sorted.end(), t,
+        [](const Output* o, absl::Time x) { return o->estimate.measurement_time < x; });
+    std::optional<size_t> pick;
+    absl::Duration pick_dt = absl::InfiniteDuration();
+    if (after != sorted.end()) {
+      // The last published of those sharing that time.
+      const size_t first = static_cast<size_t>(after - sorted.begin());
+      size_t last = first;
+      while (last + 1 < sorted.size() && time_of(last + 1) == time_of(first)) ++last;
+      pick = last;
+      pick_dt = time_of(first) - t;
+    }
+    if (after != sorted.begin()) {
+      const size_t before = static_cast<size_t>(after - sorted.begin()) - 1;
+      if (t - time_of(before) < pick_dt) {
+        pick = before;
+        pick_dt = t - time_of(before);
+      }
+    }
+    if (!pick || pick_dt > kPairingTolerance || !sorted[*pick]->estimate.position) {
+      ++result->paired_unmatched;
+      continue;
+    }
+    const TargetEstimate& e = sorted[*pick]->estimate;
+    acc.Add(e.position->mean - OperatorAt(sim, e.measurement_time));
+  }
+  result->at_paired = ToRmse(acc);
+}
+
+Targets ScoreTargets(const ScenarioResult& r) {
+  Targets t;
+  const PerFrameResult& pf = r.per_frame;
+  if (pf.fused.n > 0) {
+    t.fusion_beats_sensors =
+        pf.fused.x_m < pf.uwb_source.x_m && pf.fused.x_m < pf.camera_source.x_m &&
+        pf.fused.y_m < pf.uwb_source.y_m && pf.fused.y_m < pf.camera_source.y_m;
+  }
+  const bool switch_scenario = r.scenario == "crossing" || r.scenario == "default";
+  for (int v = 0; v < 2; ++v) {
+    const TrackerResult& tr = r.trackers[v];
+    t.tracker_vs_fusion_ratio[v] = kNaN;
+    if (tr.at_paired.n > 0 && pf.fused.n > 0 && pf.fused.total_m > 0.0) {
+      t.tracker_vs_fusion_ratio[v] = tr.at_paired.total_m / pf.fused.total_m;
+      t.tracker_vs_fusion[v] = t.tracker_vs_fusion_ratio[v] <= kTrackerVsFusionRatio;
+    }
+    const Consistency& c = tr.estimator.consistency;
+    if (c.n > 0) t.coverage[v] = c.coverage95 >= kCoverageMin && c.coverage95 <= kCoverageMax;
+    if (switch_scenario) t.no_bystander_switch[v] = tr.estimator.identity.switches == 0;
+    const ReacquisitionTimer::Result& re = tr.estimator.reacquisition;
+    if (re.returns > 0) t.reacquisition[v] = re.missed == 0 && re.max_s <= kReacquireMaxS;
+  }
+  return t;
+}
+
+}  // namespace
+
+absl::StatusOr<ScenarioResult> RunScenario(const config::TetherConfig& base,
+                                           const EvaluationOptions& options) {
+  if (!(options.duration_s > 0.0) || !std::isfinite(options.duration_s)) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "duration: must be a positive, finite number of seconds, got ", options.duration_s));
+  }
+  const config::TetherConfig config = EvaluationConfig(base, options);
+  if (config.uwb.anchors.size() < 2) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "uwb.anchors: the evaluation needs at least two anchors, got ", config.uwb.anchors.size()));
+  }
+  // The simulated offsets are the ones the configuration corrects for.
+  sim::SimulatorOptions sim_options;
+  for (const models::UwbAnchor& a : config.uwb.anchors) {
+    sim_options.true_range_offsets.push_back(a.offset);
+  }
+  const absl::Time start = absl::FromUnixSeconds(1'700'000'000);
+  ASSIGN_OR_RETURN(std::unique_ptr<sim::Simulator> sim,
+                   sim::Simulator::Create(config, start, sim_options));
+
+  Pipeline pipeline(config);
+  pipeline.SetTarget(kOperatorName);
+  OrderedQueue queue(absl::Seconds(config.simulator.camera_latency_s) + kReorderMargin);
+
+  std::array<config::TetherConfig, 2> tracker_configs = {config, config};
+  tracker_configs[0].tracking.uwb_update = config::UwbUpdate::kRanges;
+  tracker_configs[1].tracking.uwb_update = config::UwbUpdate::kClosedForm;
+  std::array<std::unique_ptr<tracking::Tracker>, 2> trackers;
+  for (int v = 0; v < 2; ++v) {
+    trackers[v] = std::make_unique<tracking::Tracker>(tracker_configs[v]);
+    trackers[v]->SetTarget(kOperatorName, {sim->FaceIdentity(kOperatorId)},
+                           {sim->BodyIdentity(kOperatorId)});
+  }
+
+  ScenarioResult result;
+  result.scenario = options.scenario;
+  result.seed = options.seed;
+  result.duration_s = options.duration_s;
+  result.bystanders = config.simulator.bystanders;
+
+  SensorAccumulator uwb_alone, uwb_alone_los, camera_alone;
+  std::vector<VisibilitySample> visibility;
+  std::vector<Output> pipeline_outputs;
+  std::array<std::vector<Output>, 2> tracker_outputs;
+
+  auto run_pipeline = [&](std::vector<Measurement>* ready, absl::Time now) {
+    for (const Measurement& m : *ready) {
+      PipelineOutput out = pipeline.Process(m);
+      if (out.target) pipeline_outputs.push_back({now, std::move(*out.target)});
+    }
+    ready->clear();
+  };
+
+  std::vector<sim::SimEvent> events;
+  std::vector<Measurement> ready;
+  absl::Time until = start;
+  while (!sim->finished()) {
+    until = std::min(until + kStepSlice, sim->end_time());
+    events.clear();
+    sim->Step(until, &events);
+    for (sim::SimEvent& event : events) {
+      if (std::holds_alternative<GroundTruth>(event.payload)) continue;  // TruthAt instead
+      Measurement m = std::visit(
+          [](auto& payload) -> Measurement {
+            using T = std::decay_t<decltype(payload)>;
+            if constexpr (std::is_same_v<T, GroundTruth>) {
+              return Odometry();  // unreachable: filtered above
+            } else {
+              return Measurement(std::move(payload));
+            }
+          },
+          event.payload);
+
+      // Sensors alone.
+      if (const auto* r = std::get_if<UwbRanging>(&m)) {
+        ++result.uwb_cycles;
+        ScoreUwbAlone(config, *r, OperatorAt(*sim, r->capture_time), &uwb_alone, &uwb_alone_los,
+                      &result.uwb_unsolved);
+      } else if (const auto* d = std::get_if<PersonDetections>(&m)) {
+        ++result.camera_frames;
+        const Eigen::Vector2d truth = OperatorAt(*sim, d->capture_time);
+        const bool in_view = OperatorInView(config, truth);
+        if (in_view) ++result.operator_in_view_frames;
+        visibility.push_back({d->capture_time, in_view});
+        ScoreCameraAlone(config, *d, truth, &camera_alone);
+      }
+
+      // The trackers, in arrival order.
+      for (int v = 0; v < 2; ++v) {
+        tracking::TrackerOutput out = trackers[v]->Process(m);
+        if (out.target)
+          tracker_outputs[v].push_back({event.available_time, std::move(*out.target)});
+      }
+
+      // The per-frame pipeline, through the engine's reorder queue.
+      queue.Push(std::move(m));
+      queue.Release(event.available_time, &ready);
+      run_pipeline(&ready, event.available_time);
+    }
+  }
+  queue.Drain(&ready);
+  run_pipeline(&ready, sim->end_time());
+
+  result.uwb_only = ToRmse(uwb_alone.rmse);
+  result.uwb_only_los = ToRmse(uwb_alone_los.rmse);
+  result.camera_only = ToRmse(camera_alone.rmse);
+  result.uwb_only_nees = ToConsistency(uwb_alone.consistency);
+  result.uwb_only_los_nees = ToConsistency(uwb_alone_los.consistency);
+  result.camera_only_nees = ToConsistency(camera_alone.consistency);
+
+  result.per_frame.estimator = ScoreEstimator(*sim, pipeline_outputs, visibility);
+  const std::vector<absl::Time> paired = ScorePaired(*sim, pipeline_outputs, &result.per_frame);
+  result.per_frame.late_measurements = queue.late();
+
+  for (int v = 0; v < 2; ++v) {
+    TrackerResult& tr = result.trackers[v];
+    tr.variant = kVariantNames[v];
+    tr.estimator = ScoreEstimator(*sim, tracker_outputs[v], visibility);
+    ScoreAtPaired(*sim, tracker_outputs[v], paired, &tr);
+    const tracking::TrackerCounters& counters = trackers[v]->counters();
+    tr.late = counters.late;
+    tr.too_late = counters.too_late;
+    tr.operator_switches = counters.operator_switches;
+  }
+  result.targets = ScoreTargets(result);
+  return result;
+}
+
+// ---------------------------------------------------------------------------
+// JSON.
+
+namespace {
+
+void WriteRmse(tools::JsonWriter& w, const Rmse& r) {
+  w.BeginObject();
+  w.Key("n").Int(r.n);
+  w.Key("x_m").Number(r.x_m);
+  w.Key("y_m").Number(r.y_m);
+  w.Key("total_m").Number(r.total_m);
+  w.EndObject();
+}
+
+void WriteConsistency(tools::JsonWriter& w, const Consistency& c) {
+  w.BeginObject();
+  w.Key("n").Int(c.n);
+  w.Key("invalid").Int(c.invalid);
+  w.Key("mean").Number(c.mean_nees);
+  w.Key("coverage95").Number(c.coverage95);
+  w.EndObject();
+}
+
+void WriteOptionalBool(tools::JsonWriter& w, const std::optional<bool>& b) {
+  if (b) {
+    w.Bool(*b);
+  } else {
+    w.Null();
+  }
+}
+
+void WriteEstimator(tools::JsonWriter& w, const EstimatorResult& e) {
+  w.Key("outputs").Int(e.outputs);
+  w.Key("with_position").Int(e.with_position);
+  w.Key("all");
+  WriteRmse(w, e.all);
+  w.Key("nees");
+  WriteConsistency(w, e.consistency);
+  w.Key("identity").BeginObject();
+  w.Key("switches").Int(e.identity.switches);
+  w.Key("clear_switches").Int(e.identity.clear_switches);
+  w.Key("labelled").Int(e.identity.labelled);
+  w.Key("on_bystander").Int(e.identity.on_bystander);
+  w.EndObject();
+  const ReacquisitionTimer::Result& r = e.reacquisition;
+  w.Key("reacquisition").BeginObject();
+  w.Key("returns").Int(r.returns);
+  w.Key("reacquired").Int(r.reacquired);
+  w.Key("missed").Int(r.missed);
+  w.Key("censored").Int(r.censored);
+  w.Key("mean_s").Number(r.mean_s);
+  w.Key("max_s").Number(r.max_s);
+  w.Key("times_s").BeginArray();
+  for (double t : r.times_s) w.Number(t);
+  w.EndArray();
+  w.EndObject();
+  w.Key("time_in_state").BeginObject();
+  for (int i = 0; i < kNumTargetStates; ++i) {
+    w.Key(TargetStateName(kAllStates[i])).Number(e.time_in_state[i]);
+  }
+  w.EndObject();
+}
+
+}  // namespace
+
+std::string ScenarioJson(const ScenarioResult& r) {
+  tools::JsonWriter w;
+  w.BeginObject();
+  w.Key("scenario").String(r.scenario);
+  w.Key("seed").Int(static_cast<int64_t>(r.seed));
+  w.Key("duration_s").Number(r.duration_s);
+  w.Key("bystanders").Int(r.bystanders);
+  w.Key("uwb_cycles").Int(r.uwb_cycles);
+  w.Key("camera_frames").Int(r.camera_frames);
+  w.Key("operator_in_view_frames").Int(r.operator_in_view_frames);
+
+  w.Key("uwb_only");
+  WriteRmse(w, r.uwb_only);
+  w.Key("uwb_only_nees");
+  WriteConsistency(w, r.uwb_only_nees);
+  w.Key("uwb_only_los");
+  WriteRmse(w, r.uwb_only_los);
+  w.Key("uwb_only_los_nees");
+  WriteConsistency(w, r.uwb_only_los_nees);
+  w.Key("uwb_unsolved").Int(r.uwb_unsolved);
+  w.Key("camera_only");
+  WriteRmse(w, r.camera_only);
+  w.Key("camera_only_nees");
+  WriteConsistency(w, r.camera_only_nees);
+
+  const PerFrameResult& pf = r.per_frame;
+  w.Key("per_frame").BeginObject();
+  WriteEstimator(w, pf.estimator);
+  w.Key("paired").BeginObject();
+  w.Key("fused");
+  WriteRmse(w, pf.fused);
+  w.Key("uwb");
+  WriteRmse(w, pf.uwb_source);
+  w.Key("camera");
+  WriteRmse(w, pf.camera_source);
+  w.Key("mean_pairing_gap_s").Number(pf.mean_pairing_gap_s);
+  w.EndObject();
+  w.Key("late_measurements").Int(static_cast<int64_t>(pf.late_measurements));
+  w.EndObject();
+
+  w.Key("tracker").BeginObject();
+  for (const TrackerResult& tr : r.trackers) {
+    w.Key(tr.variant).BeginObject();
+    WriteEstimator(w, tr.estimator);
+    w.Key("at_paired");
+    WriteRmse(w, tr.at_paired);
+    w.Key("paired_unmatched").Int(tr.paired_unmatched);
+    w.Key("late").Int(static_cast<int64_t>(tr.late));
+    w.Key("too_late").Int(static_cast<int64_t>(tr.too_late));
+    w.Key("operator_switches").Int(static_cast<int64_t>(tr.operator_switches));
+    w.EndObject();
+  }
+  w.EndObject();
+
+  const Targets& t = r.targets;
+  w.Key("targets").BeginObject();
+  w.Key("fusion_beats_sensors");
+  WriteOptionalBool(w, t.fusion_beats_sensors);
+  w.Key("tracker_vs_fusion").BeginObject();
+  for (int v = 0; v < 2; ++v) {
+    w.Key(r.trackers[v].variant).BeginObject();
+    w.Key("pass");
+    WriteOptionalBool(w, t.tracker_vs_fusion[v]);
+    w.Key("ratio").Number(t.tracker_vs_fusion_ratio[v]);
+    w.EndObject();
+  }
+  w.EndObject();
+  auto per_variant = [&](const char* key, const std::array<std::optional<bool>, 2>& values) {
+    w.Key(key).BeginObject();
+    for (int v = 0; v < 2; ++v) {
+      w.Key(r.trackers[v].variant);
+      WriteOptionalBool(w, values[v]);
+    }
+    w.EndObject();
+  };
+  per_variant("coverage95", t.coverage);
+  per_variant("no_bystander_switch", t.no_bystander_switch);
+  per_variant("reacquisition_within_1s", t.reacquisition);
+  w.EndObject();
+
+  w.EndObject();
+  return w.str();
+}
+
+// ---------------------------------------------------------------------------
+// Markdown.
+
+namespace {
+
+std::string Fixed(double v, int decimals) {
+  if (!std::isfinite(v)) return "-";
+  return absl::StrFormat("%.*f", decimals, v);
+}
+
+// "x / y / total" in metres.
+std::string RmseCell(const Rmse& r) {
+  if (r.n == 0) return "-";
+  return absl::StrCat(Fixed(r.x_m, 3), " / ", Fixed(r.y_m, 3), " / ", Fixed(r.total_m, 3));
+}
+
+std::string Verdict(const std::optional<bool>& b) {
+  if (!b) return "n/a";
+  return *b ? "pass" : "**FAIL**";
+}
+
+std::string ReacqCell(const ReacquisitionTimer::Result& r) {
+  if (r.returns == 0) return r.censored > 0 ? absl::StrCat("0 (", r.censored, " censored)") : "0";
+  std::string s = absl::StrCat(r.reacquired, "/", r.returns);
+  if (r.reacquired > 0)
+    absl::StrAppend(&s, ", ", Fixed(r.mean_s, 2), " / ", Fixed(r.max_s, 2), " s");
+  return s;
+}
+
+std::string SwitchCell(const Switches& s) {
+  const double fraction =
+      s.labelled > 0 ? static_cast<double>(s.on_bystander) / static_cast<double>(s.labelled) : kNaN;
+  return absl::StrCat(s.switches, " / ", s.clear_switches, " (", Fixed(100.0 * fraction, 1), " %)");
+}
+
+}  // namespace
+
+std::string MarkdownReport(const std::vector<ScenarioResult>& results, const std::string& command) {
+  std::string md;
+  absl::StrAppend(&md, "# Accuracy against the simulator's ground truth\n\n");
+  absl::StrAppend(&md, "Generated by `", command,
+                  "`; do not edit by hand, re-run the command (it is deterministic: the same "
+                  "build gives the same file). Method and metrics: [below](#what-is-measured); "
+                  "code: `server/evaluation/`.\n\n");
+  if (!results.empty()) {
+    std::vector<std::string> names;
+    for (const ScenarioResult& r : results) names.push_back(absl::StrCat("`", r.scenario, "`"));
+    absl::StrAppend(&md, "Scenarios ", absl::StrJoin(names, ", "), "; seed ", results[0].seed, ", ",
+                    tools::FormatNumber(results[0].duration_s, 6), " s each, ",
+                    results[0].bystanders,
+                    " bystanders. RMSE in metres as x (forward) / y (left) / total, in the "
+                    "robot frame R; n = number of instants scored.\n\n");
+  }
+
+  // ---- Sensors and the per-frame pipeline.
+  absl::StrAppend(&md, "## Sensors alone and the paper's per-frame fusion\n\n");
+  absl::StrAppend(&md,
+                  "| Scenario | UWB only (oracle side) | n | UWB only, line of sight | n | "
+                  "Camera only (oracle association) | n | "
+                  "Per-frame fused | UWB at the pairs | Camera at the pairs | pairs | "
+                  "fusion beats both sensors |\n");
+  absl::StrAppend(&md, "|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+  for (const ScenarioResult& r : results) {
+    const PerFrameResult& pf = r.per_frame;
+    absl::StrAppend(&md, "| `", r.scenario, "` | ", RmseCell(r.uwb_only), " | ", r.uwb_only.n,
+                    " | ", RmseCell(r.uwb_only_los), " | ", r.uwb_only_los.n, " | ",
+                    RmseCell(r.camera_only), " | ", r.camera_only.n, " | ", RmseCell(pf.fused),
+                    " | ", RmseCell(pf.uwb_source), " | ", RmseCell(pf.camera_source), " | ",
+                    pf.fused.n, " | ", Verdict(r.targets.fusion_beats_sensors), " |\n");
+  }
+
+  // ---- Sensor models' consistency.
+  absl::StrAppend(&md,
+                  "\nThe sensors' own covariance models on the same instants (NEES, expected 2; "
+                  "95 % coverage, expected 0.95):\n\n"
+                  "| Scenario | UWB only | UWB only, line of sight | Camera only |\n"
+                  "|---|---|---|---|\n");
+  auto nees_cell = [](const Consistency& c) {
+    return absl::StrCat(Fixed(c.mean_nees, 2), " / ", Fixed(c.coverage95, 3));
+  };
+  for (const ScenarioResult& r : results) {
+    absl::StrAppend(&md, "| `", r.scenario, "` | ", nees_cell(r.uwb_only_nees), " | ",
+                    nees_cell(r.uwb_only_los_nees), " | ", nees_cell(r.camera_only_nees), " |\n");
+  }
+
+  // ---- Trackers.
+  absl::StrAppend(&md, "\n## The tracker, both UWB update variants\n\n");
+  absl::StrAppend(&md,
+                  "| Scenario | UWB update | RMSE, all outputs | n | RMSE at the pairs | "
+                  "tracker / fused | NEES (2) | 95 % coverage | switches / clear (outputs on a "
+                  "bystander) | returns: reacquired, mean / max |\n");
+  absl::StrAppend(&md, "|---|---|---|---|---|---|---|---|---|---|\n");
+  for (const ScenarioResult& r : results) {
+    for (int v = 0; v < 2; ++v) {
+      const TrackerResult& tr = r.trackers[v];
+      const EstimatorResult& e = tr.estimator;
+      std::string at_paired = RmseCell(tr.at_paired);
+      if (tr.paired_unmatched > 0) {
+        absl::StrAppend(&at_paired, " (", tr.paired_unmatched, " unmatched)");
+      }
+      absl::StrAppend(&md, "| `", r.scenario, "` | ", tr.variant, " | ", RmseCell(e.all), " | ",
+                      e.all.n, " | ", at_paired, " | ",
+                      Fixed(r.targets.tracker_vs_fusion_ratio[v], 2), " | ",
+                      Fixed(e.consistency.mean_nees, 2), " | ", Fixed(e.consistency.coverage95, 3),
+                      " | ", SwitchCell(e.identity), " | ", ReacqCell(e.reacquisition), " |\n");
+    }
+  }
+
+  // ---- Per-frame pipeline over the whole run.
+  absl::StrAppend(&md, "\n## The per-frame pipeline over the whole run\n\n");
+  absl::StrAppend(&md,
+                  "| Scenario | RMSE, all outputs | n | NEES (2) | 95 % coverage | switches / "
+                  "clear (outputs on a bystander) | returns: reacquired, mean / max |\n");
+  absl::StrAppend(&md, "|---|---|---|---|---|---|---|\n");
+  for (const ScenarioResult& r : results) {
+    const EstimatorResult& e = r.per_frame.estimator;
+    absl::StrAppend(&md, "| `", r.scenario, "` | ", RmseCell(e.all), " | ", e.all.n, " | ",
+                    Fixed(e.consistency.mean_nees, 2), " | ", Fixed(e.consistency.coverage95, 3),
+                    " | ", SwitchCell(e.identity), " | ", ReacqCell(e.reacquisition), " |\n");
+  }
+
+  // ---- Time in state.
+  absl::StrAppend(
+      &md, "\n## Time in state (fraction of the tracker's outputs)\n\n| Scenario | UWB update |");
+  for (TargetState s : kAllStates) absl::StrAppend(&md, " ", TargetStateName(s), " |");
+  absl::StrAppend(&md, "\n|---|---|");
+  for (int i = 0; i < kNumTargetStates; ++i) absl::StrAppend(&md, "---|");
+  absl::StrAppend(&md, "\n");
+  for (const ScenarioResult& r : results) {
+    for (const TrackerResult& tr : r.trackers) {
+      absl::StrAppend(&md, "| `", r.scenario, "` | ", tr.variant, " |");
+      for (int i = 0; i < kNumTargetStates; ++i) {
+        absl::StrAppend(&md, " ", Fixed(tr.estimator.time_in_state[i], 3), " |");
+      }
+      absl::StrAppend(&md, "\n");
+    }
+  }
+
+  // ---- Targets.
+  absl::StrAppend(&md, "\n## Targets\n\n");
+  absl::StrAppend(&md,
+                  "| Scenario | per-frame fusion < each sensor, x and y | tracker <= 0.7 x fused "
+                  "(ranges / closed form) | 95 % coverage in [0.93, 0.97] | no switch to a "
+                  "bystander | reacquisition within 1 s |\n");
+  absl::StrAppend(&md, "|---|---|---|---|---|---|\n");
+  int pass = 0, fail = 0;
+  auto tally = [&](const std::optional<bool>& b) {
+    if (b) (*b ? pass : fail) += 1;
+  };
+  for (const ScenarioResult& r : results) {
+    const Targets& t = r.targets;
+    tally(t.fusion_beats_sensors);
+    for (int v = 0; v < 2; ++v) {
+      tally(t.tracker_vs_fusion[v]);
+      tally(t.coverage[v]);
+      tally(t.no_bystander_switch[v]);
+      tally(t.reacquisition[v]);
+    }
+    auto both = [](const std::array<std::optional<bool>, 2>& b) {
+      return absl::StrCat(Verdict(b[0]), " / ", Verdict(b[1]));
+    };
+    absl::StrAppend(&md, "| `", r.scenario, "` | ", Verdict(t.fusion_beats_sensors), " | ",
+                    both(t.tracker_vs_fusion), " | ", both(t.coverage), " | ",
+                    both(t.no_bystander_switch), " | ", both(t.reacquisition), " |\n");
+  }
+  absl::StrAppend(&md, "\n", pass, " of ", pass + fail,
+                  " applicable checks pass (each tracker variant counted separately).\n");
+
+  // ---- Variant comparison, from the numbers.
+  if (!results.empty()) {
+    // Scenarios where the closed-form variant does better, of those where both have a value.
+    auto count = [&](auto better) {
+      int wins = 0, compared = 0;
+      for (const ScenarioResult& r : results) {
+        const std::optional<bool> b = better(r.trackers[0], r.trackers[1]);
+        if (!b) continue;
+        ++compared;
+        if (*b) ++wins;
+      }
+      return std::make_pair(wins, compared);
+    };
+    auto lower = [](double ranges, double closed) -> std::optional<bool> {
+      if (!std::isfinite(ranges) || !std::isfinite(closed)) return std::nullopt;
+      return closed < ranges;
+    };
+    const auto at_pairs = count([&](const TrackerResult& a, const TrackerResult& b) {
+      return lower(a.at_paired.total_m, b.at_paired.total_m);
+    });
+    const auto all = count([&](const TrackerResult& a, const TrackerResult& b) {
+      return lower(a.estimator.all.total_m, b.estimator.all.total_m);
+    });
+    const auto coverage = count([&](const TrackerResult& a, const TrackerResult& b) {
+      return lower(std::abs(a.estimator.consistency.coverage95 - 0.95),
+                   std::abs(b.estimator.consistency.coverage95 - 0.95));
+    });
+    absl::StrAppend(&md,
+                    "\nRanges versus closed-form UWB update: the closed-form variant has the "
+                    "lower total RMSE at the pairs in ",
+                    at_pairs.first, " of ", at_pairs.second, " scenarios and over all outputs in ",
+                    all.first, " of ", all.second, "; its 95 % coverage is nearer 0.95 in ",
+                    coverage.first, " of ", coverage.second, ".\n");
+  }
+
+  absl::StrAppend(&md, R"md(
+## What is measured
+
+Every scenario is simulated (`server/sim/`, `docs/simulator.md`) as fast as
+possible, without threads or a wall clock, and the same event stream is fed to
+three estimators: the paper's per-frame pipeline (`server/engine/pipeline.h`)
+through the engine's reorder queue (`OrderedQueue`, window = camera latency +
+20 ms, released at each event's available time, as `tetherd` does), and two
+trackers (`server/tracking/tracker.h`) in arrival order, one per UWB update
+variant. The followed operator is `operators/sim-operator`; the trackers get
+the simulated operator's face and body identity vectors as templates.
+
+**Configuration.** `DefaultConfig()` (or `--config FILE`) with the
+simulator's scenario, seed and duration set. Every UWB anchor without an
+offset model is given the simulator's built-in systematic offset as its
+`RangeOffsetModel` (generic `+0.02 + 0.004 d`, master `-0.01 + 0.006 d`, further
+anchors `0.005 d`, metres), and the simulator is told to use exactly the
+configured models as the truth. The evaluation therefore models a
+**calibrated robot**: the range correction removes the systematic offset and
+what remains is noise and obstruction bias. (`DefaultConfig()` itself has no
+offset models; uncorrected, the built-in offsets are +3.6 cm and +1.4 cm at
+4 m, `docs/simulator.md`. This evaluation does not measure that case.)
+
+**Errors** are estimate minus the operator's ground truth (`Simulator::TruthAt`)
+at the estimate's measurement time, in the robot frame R: x forward, y left.
+RMSE per axis is `sqrt(mean(e_x^2))`, `sqrt(mean(e_y^2))`; the total is
+`sqrt(mean(|e|^2))`.
+
+- **UWB only**: every UWB cycle, the ranges corrected by `models::CorrectRange`
+  (offset model, obstruction rule: obstructed ranges are inflated, or skipped
+  under the drop policy) and solved in closed form by
+  `models::SolveTwoAnchors` (anchors 0 and 1). Of the two mirror solutions the
+  one **nearest the truth** is scored: an oracle front/back choice, so this is
+  the sensor's accuracy when the side is known, not what a UWB-only follower
+  would achieve. Cycles without a fix (a dropped range, circles that do not
+  meet) are counted, not scored. The 0.6 m baseline makes the fix accurate
+  in range and poor across it (the paper's point), and an obstructed range
+  (a positive bias of 0.1-0.5 m) can push |d1 - d2| towards the baseline and
+  collapse the fix onto it, metres off: these rare cycles dominate the RMSE.
+  "Line of sight" scores only the cycles where the obstruction rule flags
+  neither range (in the simulator it flags exactly the obstructed ones).
+- **Sensor consistency**: NEES and 95 % coverage (defined below) of the
+  UWB and camera fixes' own covariances (`SolveTwoAnchors`,
+  `PersonFromKeypoints`) on the instants scored above: how well the models
+  that the estimators weight by describe the simulated sensors.
+- **Camera only**: every camera frame, `models::PersonFromKeypoints` for each
+  detection; the fix **nearest the operator's truth, if within 1 m**, is
+  scored (an oracle association: no identity decision). Frames where the
+  operator is not detected (or a bystander's fix is nearer) do not count; n is
+  the number of frames scored.
+- **Per-frame fused and the pairs**: the per-frame pipeline's TRACKING outputs,
+  i.e. a UWB fix fused with a camera fix (eq. 24-25). On exactly these paired
+  instants its UWB source (the mirror the pairing chose) is scored against the
+  truth at the UWB capture time and its camera source against the truth at the
+  camera frame's capture time (up to `fusion.max_pairing_gap` earlier or later).
+  Scoring the camera at its own time keeps the frame's age out of the camera's
+  error, so the fused estimate (scored at the UWB time, where the camera fix's
+  age is part of its error) has to beat a slightly flattered camera. "Fusion
+  beats both sensors" requires the fused RMSE to be below both sources' RMSE on
+  x and on y.
+- **Tracker, all outputs**: every published estimate with a position,
+  including re-published ones after a late camera frame re-ran the history.
+- **Tracker at the pairs**: for each per-frame paired instant, the tracker
+  output nearest in measurement time, within 10 ms; of several outputs at that
+  time, the last published (revised with the late camera frame, which the
+  per-frame pipeline also waits for). An instant with no tracker output within
+  10 ms, or one without a position, is counted as unmatched. "tracker / fused"
+  is the tracker's total RMSE there over the per-frame fused total RMSE; the
+  target is <= 0.7.
+- **NEES** `e^T P^-1 e`, with P the estimate's 2x2 position covariance, over the
+  same outputs as "all outputs" (a covariance that is not positive definite is
+  not scored). For a consistent estimator it is chi-square with 2 degrees of
+  freedom: mean 2, and 95 % of the truths inside the 95 % ellipse
+  (`e^T P^-1 e <= 5.991`); the target is a coverage in [0.93, 0.97]. Successive
+  outputs are correlated, so the coverage of one run is noisier than a count of
+  independent samples suggests.
+- **Switches**: at each output with a position, the ground-truth person nearest
+  the estimate within 0.7 m labels it operator or bystander (nobody within
+  0.7 m: no label). A switch is a bystander label whose previous label was the
+  operator. When a bystander passes within 0.7 m of the operator an estimate
+  between them can be nearer the bystander for a moment, and the label can
+  flicker, each flicker counting; "clear" counts only the switches where the
+  estimate is also more than 0.7 m from the operator (it has really left
+  them). The percentage is the share of labelled outputs on a bystander. The
+  target (no switch, by the first count) applies to `crossing` and
+  `default`.
+- **Returns** (re-acquisition): the operator's visibility is decided at every
+  camera frame as the simulator decides it: `models::InFieldOfView` of the
+  point on the operator's vertical axis at the camera's height (occlusion by
+  bystanders is not counted as leaving the view). A return is the first
+  in-view frame after at least 1 s of out-of-view frames. It is reacquired by
+  the first TRACKING output whose measurement time lies in the in-view
+  interval; the time is from the return to when that output was available (its
+  arrival, so it includes the camera latency). "r/n, mean / max" = reacquired
+  of returns. A return that the run's end cuts off within 1 s is censored. The
+  target: every return reacquired within 1 s.
+- **Time in state**: the fraction of the tracker's outputs in each
+  `TargetState`.
+
+**Variants.** `ranges`: the tracker's UWB update is an EKF update on the two
+ranges (no mirror ambiguity, the nonlinearity handled by the filter);
+`closed_form`: the closed-form fix and its covariance enter as a position
+measurement (the mirror nearest the track's prediction). Both trackers see
+the same events.
+)md");
+  return md;
+}
+
+}  // namespace tether::evaluation

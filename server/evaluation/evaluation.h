@@ -1,0 +1,323 @@
+#pragma once
+// Accuracy evaluation against the simulator's ground truth (docs/accuracy.md):
+// runs one seeded scenario as fast as possible (no threads, no wall clock) and
+// measures, against the operator's true position in the robot frame R at each
+// estimate's measurement time,
+//   - each sensor alone: the closed-form two-anchor UWB fix (eq. 4-7, on the
+//     corrected ranges, with the mirror solution nearest the truth: an oracle
+//     front/back) and the camera person fix (eq. 11-23) of the detection
+//     nearest the truth (within 1 m: an oracle association);
+//   - the paper's per-frame pipeline (server/engine/pipeline.h), fed through
+//     the engine's reorder queue, on its fused (TRACKING) outputs and, on the
+//     same instants, its UWB and camera sources;
+//   - the tracker (server/tracking/tracker.h), fed in arrival order, for both
+//     UWB update variants (ranges and closed form): RMSE, NEES and 95 %
+//     ellipse coverage, identity switches onto bystanders, re-acquisition
+//     time after the operator re-enters the camera's view, time in state;
+//   - pass/fail against the project's accuracy targets.
+//
+// Errors e = estimate - truth [m]; RMSE per axis (x forward, y left) and total
+// sqrt(mean(|e|^2)). NEES = e^T P^-1 e with P the estimate's 2x2 position
+// covariance: chi-square with 2 degrees of freedom for a consistent
+// estimator (mean 2, 95 % of samples <= 5.991).
+//
+// The accumulators are small value classes (thread-compatible). RunScenario
+// is a pure function of its arguments (deterministic, bit for bit for one
+// build); it reads no files and no clock.
+
+#include <array>
+#include <cstdint>
+#include <limits>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "Eigen/Core"
+#include "absl/status/statusor.h"
+#include "absl/time/time.h"
+#include "server/config/config.h"
+#include "server/measurements/estimates.h"
+#include "server/measurements/measurements.h"
+
+namespace tether::evaluation {
+
+// chi-square(2) quantile at 95 %: -2 ln(0.05).
+inline constexpr double kChiSquare2At95 = 5.991464547107979;
+// Number of TargetState values (kTracking .. kSearching).
+inline constexpr int kNumTargetStates = 8;
+
+// ---------------------------------------------------------------------------
+// Metric accumulators.
+
+// Root-mean-square of 2-D errors, per axis and total.
+class RmseAccumulator {
+ public:
+  void Add(const Eigen::Vector2d& error);
+  int64_t count() const { return count_; }
+  // NaN when empty.
+  double x() const;
+  double y() const;
+  double total() const;  // sqrt(mean(ex^2 + ey^2))
+
+ private:
+  int64_t count_ = 0;
+  double sum_xx_ = 0.0;
+  double sum_yy_ = 0.0;
+};
+
+// NEES and 95 % ellipse coverage of 2-D Gaussian estimates.
+class ConsistencyAccumulator {
+ public:
+  // A covariance that is not finite and positive definite is not scored
+  // (counted in invalid()).
+  void Add(const Eigen::Vector2d& error, const Eigen::Matrix2d& cov);
+  int64_t count() const { return count_; }
+  int64_t invalid() const { return invalid_; }
+  double mean_nees() const;   // NaN when empty; 2 for a consistent estimator
+  double coverage95() const;  // fraction with NEES <= kChiSquare2At95; NaN when empty
+
+ private:
+  int64_t count_ = 0;
+  int64_t invalid_ = 0;
+  int64_t inside_ = 0;
+  double sum_nees_ = 0.0;
+};
+
+// Whom an estimate sits on, from the ground truth at its time.
+enum class Identity { kNobody, kOperator, kBystander };
+
+// The person nearest `p_R` within `radius_m` (inclusive): kOperator or
+// kBystander; kNobody when nobody is that close.
+Identity ClassifyEstimate(const Eigen::Vector2d& p_R, const GroundTruth& truth,
+                          double radius_m = 0.7);
+
+// Counts moves of an estimate from the operator onto a bystander: a switch is
+// a kBystander label whose previous non-kNobody label was kOperator (so
+// operator -> nobody -> bystander counts once; bystander -> bystander does
+// not count again). A switch is "clear" when the estimate is also farther
+// than the radius from the operator (`near_operator` false): it has left the
+// operator, rather than sitting between the operator and a bystander who is
+// close by (where the label can flicker on an accurate estimate).
+class SwitchCounter {
+ public:
+  void Add(Identity label, bool near_operator = false);
+  int64_t switches() const { return switches_; }
+  int64_t clear_switches() const { return clear_switches_; }
+  int64_t labelled() const { return operator_ + bystander_; }  // labels other than kNobody
+  int64_t on_operator() const { return operator_; }
+  int64_t on_bystander() const { return bystander_; }
+  int64_t total() const { return total_; }
+
+ private:
+  Identity last_ = Identity::kNobody;
+  int64_t switches_ = 0;
+  int64_t clear_switches_ = 0;
+  int64_t operator_ = 0;
+  int64_t bystander_ = 0;
+  int64_t total_ = 0;
+};
+
+// Whether the operator (the ground-truth person with is_operator) is within
+// `radius_m` (inclusive) of `p_R`.
+bool NearOperator(const Eigen::Vector2d& p_R, const GroundTruth& truth, double radius_m = 0.7);
+
+// Time from each return of the operator into the camera's view until an
+// estimator publishes the TRACKING state.
+//
+// A return is the first in-view visibility sample after at least
+// `min_absence` of out-of-view samples (measured from the first out-of-view
+// one; a run that starts out of view counts from its first sample). The
+// return is reacquired by the first output (smallest available time) in
+// TRACKING whose measurement time is in [return, end of that in-view
+// interval); the reacquisition time is that output's available time (when a
+// consumer has it) minus the return. A return with no such output is missed,
+// unless its in-view interval runs to the last sample and lasts less than
+// `censor_window`: the run ended too soon to tell (censored, not counted).
+// Feed samples and outputs in any order; Compute() sorts.
+class ReacquisitionTimer {
+ public:
+  explicit ReacquisitionTimer(absl::Duration min_absence = absl::Seconds(1),
+                              absl::Duration censor_window = absl::Seconds(1))
+      : min_absence_(min_absence), censor_window_(censor_window) {}
+  void AddVisibility(absl::Time t, bool in_view);
+  void AddOutput(absl::Time measurement_time, absl::Time available_time, TargetState state);
+
+  struct Result {
+    int64_t returns = 0;  // re-entries after >= min_absence out of view
+    int64_t reacquired = 0;
+    int64_t missed = 0;    // returns - reacquired
+    int64_t censored = 0;  // returns too close to the end of the run (not in `returns`)
+    double mean_s = std::numeric_limits<double>::quiet_NaN();  // over the reacquired
+    double max_s = std::numeric_limits<double>::quiet_NaN();
+    std::vector<double> times_s;  // per reacquired return, in time order
+  };
+  Result Compute() const;
+
+ private:
+  struct Sample {
+    absl::Time t;
+    bool in_view;
+  };
+  struct Output {
+    absl::Time measurement_time;
+    absl::Time available_time;
+  };
+  absl::Duration min_absence_;
+  absl::Duration censor_window_;
+  std::vector<Sample> samples_;
+  std::vector<Output> tracking_;  // outputs in TRACKING only
+};
+
+// Fraction of outputs in each TargetState.
+class StateCounter {
+ public:
+  void Add(TargetState s);
+  int64_t total() const { return total_; }
+  // NaN when empty.
+  double fraction(TargetState s) const;
+
+ private:
+  std::array<int64_t, kNumTargetStates> counts_{};
+  int64_t total_ = 0;
+};
+
+// ---------------------------------------------------------------------------
+// Results.
+
+struct Rmse {
+  int64_t n = 0;
+  double x_m = std::numeric_limits<double>::quiet_NaN();
+  double y_m = std::numeric_limits<double>::quiet_NaN();
+  double total_m = std::numeric_limits<double>::quiet_NaN();
+};
+Rmse ToRmse(const RmseAccumulator& a);
+
+struct Consistency {
+  int64_t n = 0;
+  int64_t invalid = 0;
+  double mean_nees = std::numeric_limits<double>::quiet_NaN();
+  double coverage95 = std::numeric_limits<double>::quiet_NaN();
+};
+Consistency ToConsistency(const ConsistencyAccumulator& a);
+
+struct Switches {
+  int64_t switches = 0;
+  int64_t clear_switches = 0;  // of those, with the estimate > 0.7 m from the operator
+  int64_t labelled = 0;        // outputs within 0.7 m of somebody
+  int64_t on_bystander = 0;    // of those, on a bystander
+};
+
+// What any estimator (per-frame pipeline or tracker) scores.
+struct EstimatorResult {
+  int64_t outputs = 0;  // every published estimate
+  int64_t with_position = 0;
+  Rmse all;                 // every output with a position
+  Consistency consistency;  // the same outputs
+  Switches identity;
+  ReacquisitionTimer::Result reacquisition;
+  std::array<double, kNumTargetStates> time_in_state{};  // fractions, by TargetState
+};
+
+struct PerFrameResult {
+  EstimatorResult estimator;
+  // The paired instants: TRACKING outputs (a UWB fix fused with a camera fix).
+  Rmse fused;
+  Rmse uwb_source;     // the UWB fix of the pair (mirror chosen by the pairing)
+  Rmse camera_source;  // the camera fix of the pair, at its own capture time
+  double mean_pairing_gap_s = std::numeric_limits<double>::quiet_NaN();  // |t_uwb - t_camera|
+  uint64_t late_measurements = 0;  // the reorder queue's late count
+};
+
+struct TrackerResult {
+  std::string variant;  // "ranges" or "closed_form"
+  EstimatorResult estimator;
+  // At the per-frame pipeline's paired instants: the tracker output nearest
+  // in measurement time (within 10 ms; of several at that time, the last
+  // published, i.e. the one revised with the late camera frame).
+  Rmse at_paired;
+  int64_t paired_unmatched = 0;  // paired instants with no tracker output within 10 ms
+  uint64_t late = 0;             // counters(): fused by re-running history
+  uint64_t too_late = 0;
+  uint64_t operator_switches = 0;  // the tracker's own count of operator-track changes
+};
+
+// A target: pass (absent when it does not apply to the scenario).
+struct Targets {
+  // Per-frame fusion RMSE < UWB-source RMSE and < camera-source RMSE, on x and
+  // on y, at the paired instants.
+  std::optional<bool> fusion_beats_sensors;
+  // Tracker RMSE at the paired instants (total) <= 0.7 x per-frame fused RMSE
+  // (total); per tracker variant, in TrackerResult order.
+  std::array<std::optional<bool>, 2> tracker_vs_fusion;
+  std::array<double, 2> tracker_vs_fusion_ratio{};  // tracker / fused
+  // Tracker 95 % coverage in [0.93, 0.97].
+  std::array<std::optional<bool>, 2> coverage;
+  // No tracker switch onto a bystander ("crossing" and "default" only).
+  std::array<std::optional<bool>, 2> no_bystander_switch;
+  // Every return of the operator reacquired within 1 s (scenarios with returns).
+  std::array<std::optional<bool>, 2> reacquisition;
+};
+
+struct ScenarioResult {
+  std::string scenario;
+  uint64_t seed = 0;
+  double duration_s = 0.0;
+  int bystanders = 0;
+  int64_t uwb_cycles = 0;
+  int64_t camera_frames = 0;
+  int64_t operator_in_view_frames = 0;  // camera frames with the operator in the view (truth)
+
+  // Sensors alone.
+  Rmse uwb_only;
+  Rmse uwb_only_los;         // the cycles where the obstruction rule flags no range
+  int64_t uwb_unsolved = 0;  // cycles without a fix (dropped range, no intersection)
+  Rmse camera_only;          // n = frames where the operator was detected (within 1 m)
+  // The sensors' covariance models on the same instants.
+  Consistency uwb_only_nees;
+  Consistency uwb_only_los_nees;
+  Consistency camera_only_nees;
+
+  PerFrameResult per_frame;
+  std::array<TrackerResult, 2> trackers;  // ranges, closed_form
+  Targets targets;
+};
+
+// ---------------------------------------------------------------------------
+// Running.
+
+struct EvaluationOptions {
+  std::string scenario = "default";
+  uint64_t seed = 1;
+  double duration_s = 60.0;  // > 0
+};
+
+// The configuration an evaluation runs with: `base` with simulator.scenario,
+// seed and duration_s from `options` (realtime_factor 0), calibrated for the
+// simulator (sim::CalibrateForSimulator: every UWB anchor without an offset
+// model gets the simulated sensor's built-in one, sim::BuiltInRangeOffset), so
+// that the service's range correction cancels the simulated systematic error:
+// a calibrated robot. RunScenario also tells the simulator to take exactly
+// these models as its truth.
+config::TetherConfig EvaluationConfig(const config::TetherConfig& base,
+                                      const EvaluationOptions& options);
+
+// Runs one scenario (see the file comment). `base` is DefaultConfig() or a
+// loaded file; EvaluationConfig is applied here. Errors: the simulator's
+// (unknown scenario, bad configuration, InvalidArgument), fewer than two UWB
+// anchors, a duration that is not positive and finite.
+absl::StatusOr<ScenarioResult> RunScenario(const config::TetherConfig& base,
+                                           const EvaluationOptions& options);
+
+// ---------------------------------------------------------------------------
+// Writers.
+
+// One JSON object on one line (no trailing newline). NaN becomes null, a
+// target that does not apply becomes null.
+std::string ScenarioJson(const ScenarioResult& result);
+
+// The whole report as Markdown: the command that produced it, the tables
+// (every scenario, both tracker variants), the targets, and what each metric
+// means. `command` is the command line to state at the top.
+std::string MarkdownReport(const std::vector<ScenarioResult>& results, const std::string& command);
+
+}  // namespace tether::evaluation

@@ -1,0 +1,545 @@
+#include "server/evaluation/evaluation.h"
+
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <random>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "Eigen/Cholesky"
+#include "gmock/gmock.h"
+#include "gtest/gtest.h"
+#include "server/config/config.h"
+#include "server/evaluation/evaluate_command.h"
+#include "server/sim/simulator.h"
+
+namespace tether::evaluation {
+namespace {
+
+using ::testing::HasSubstr;
+using ::testing::StartsWith;
+
+// Standard normal pairs by Box-Muller on a seeded engine (the <random>
+// distributions are implementation-defined).
+class Normal {
+ public:
+  explicit Normal(uint64_t seed) : rng_(seed) {}
+  Eigen::Vector2d Pair() {
+    const double u1 = (static_cast<double>(rng_() >> 11) + 0.5) * 0x1.0p-53;
+    const double u2 = (static_cast<double>(rng_() >> 11) + 0.5) * 0x1.0p-53;
+    const double r = std::sqrt(-2.0 * std::log(u1));
+    return {r * std::cos(2 * M_PI * u2), r * std::sin(2 * M_PI * u2)};
+  }
+
+ private:
+  std::mt19937_64 rng_;
+};
+
+// ---------------------------------------------------------------------------
+// RMSE.
+
+TEST(RmseAccumulatorTest, EmptyIsNaN) {
+  RmseAccumulator a;
+  EXPECT_EQ(a.count(), 0);
+  EXPECT_TRUE(std::isnan(a.x()));
+  EXPECT_TRUE(std::isnan(a.y()));
+  EXPECT_TRUE(std::isnan(a.total()));
+}
+
+TEST(RmseAccumulatorTest, PerAxisAndTotal) {
+  RmseAccumulator a;
+  a.Add({3.0, 0.0});
+  a.Add({-1.0, 2.0});
+  a.Add({0.0, -2.0});
+  a.Add({1.0, 0.0});
+  EXPECT_EQ(a.count(), 4);
+  EXPECT_DOUBLE_EQ(a.x(), std::sqrt((9.0 + 1.0 + 0.0 + 1.0) / 4.0));
+  EXPECT_DOUBLE_EQ(a.y(), std::sqrt((0.0 + 4.0 + 4.0 + 0.0) / 4.0));
+  EXPECT_DOUBLE_EQ(a.total(), std::sqrt((11.0 + 8.0) / 4.0));
+  EXPECT_DOUBLE_EQ(a.total() * a.total(), a.x() * a.x() + a.y() * a.y());
+  const Rmse r = ToRmse(a);
+  EXPECT_EQ(r.n, 4);
+  EXPECT_DOUBLE_EQ(r.total_m, a.total());
+}
+
+TEST(RmseAccumulatorTest, GaussianSampleMatchesItsStandardDeviations) {
+  Normal normal(7);
+  RmseAccumulator a;
+  for (int i = 0; i < 40000; ++i) {
+    const Eigen::Vector2d z = normal.Pair();
+    a.Add({0.3 * z.x(), 0.1 * z.y()});
+  }
+  EXPECT_NEAR(a.x(), 0.3, 0.3 * 0.02);
+  EXPECT_NEAR(a.y(), 0.1, 0.1 * 0.02);
+}
+
+// ---------------------------------------------------------------------------
+// NEES and coverage.
+
+class ConsistencyTest : public ::testing::Test {
+ protected:
+  // n errors drawn from N(0, P_true), scored against P_reported.
+  static ConsistencyAccumulator Score(const Eigen::Matrix2d& p_true,
+                                      const Eigen::Matrix2d& p_reported, int n, uint64_t seed) {
+    const Eigen::Matrix2d L = p_true.llt().matrixL();
+    Normal normal(seed);
+    ConsistencyAccumulator a;
+    for (int i = 0; i < n; ++i) a.Add(L * normal.Pair(), p_reported);
+    return a;
+  }
+  Eigen::Matrix2d P() const {
+    Eigen::Matrix2d p;
+    p << 0.04, 0.012, 0.012, 0.01;  // correlated, anisotropic
+    return p;
+  }
+};
+
+TEST_F(ConsistencyTest, ConsistentSampleHasNeesTwoAndCoverage95) {
+  const int n = 40000;
+  const ConsistencyAccumulator a = Score(P(), P(), n, 11);
+  EXPECT_EQ(a.count(), n);
+  EXPECT_EQ(a.invalid(), 0);
+  // chi-square(2): mean 2, std 2 -> standard error 2 / sqrt(n) = 0.01.
+  EXPECT_NEAR(a.mean_nees(), 2.0, 0.05);
+  // Binomial standard error sqrt(0.95 * 0.05 / n) = 0.0011.
+  EXPECT_NEAR(a.coverage95(), 0.95, 0.005);
+}
+
+TEST_F(ConsistencyTest, OverconfidentCovarianceIsDetected) {
+  // Reported covariance 4x too small: NEES x4, coverage 1 - exp(-5.991 / 8).
+  const ConsistencyAccumulator a = Score(P(), P() / 4.0, 40000, 12);
+  EXPECT_NEAR(a.mean_nees(), 8.0, 0.2);
+  EXPECT_NEAR(a.coverage95(), 1.0 - std::exp(-kChiSquare2At95 / 8.0), 0.01);
+}
+
+TEST_F(ConsistencyTest, PessimisticCovarianceIsDetected) {
+  const ConsistencyAccumulator a = Score(P(), P() * 4.0, 40000, 13);
+  EXPECT_NEAR(a.mean_nees(), 0.5, 0.02);
+  EXPECT_NEAR(a.coverage95(), 1.0 - std::exp(-kChiSquare2At95 * 2.0), 0.002);
+}
+
+TEST_F(ConsistencyTest, ExactValuesAndInvalidCovariances) {
+  ConsistencyAccumulator a;
+  EXPECT_TRUE(std::isnan(a.mean_nees()));
+  EXPECT_TRUE(std::isnan(a.coverage95()));
+  a.Add({1.0, 0.0}, Eigen::Vector2d(0.25, 1.0).asDiagonal());  // NEES 4: inside
+  a.Add({0.0, 3.0}, Eigen::Matrix2d::Identity());              // NEES 9: outside
+  Eigen::Matrix2d singular;
+  singular << 1.0, 1.0, 1.0, 1.0;
+  a.Add({1.0, 0.0}, singular);
+  a.Add({1.0, 0.0}, -Eigen::Matrix2d::Identity());
+  a.Add({NAN, 0.0}, Eigen::Matrix2d::Identity());
+  EXPECT_EQ(a.count(), 2);
+  EXPECT_EQ(a.invalid(), 3);
+  EXPECT_DOUBLE_EQ(a.mean_nees(), 6.5);
+  EXPECT_DOUBLE_EQ(a.coverage95(), 0.5);
+}
+
+// ---------------------------------------------------------------------------
+// Identity switches.
+
+GroundTruth Truth(const Eigen::Vector2d& op, const std::vector<Eigen::Vector2d>& bystanders) {
+  GroundTruth t;
+  t.people.push_back({"operator", true, op, Eigen::Vector2d::Zero(), 0.0});
+  for (size_t i = 0; i < bystanders.size(); ++i) {
+    t.people.push_back(
+        {"bystander-" + std::to_string(i + 1), false, bystanders[i], Eigen::Vector2d::Zero(), 0.0});
+  }
+  return t;
+}
+
+TEST(ClassifyEstimateTest, NearestPersonWithinRadius) {
+  const GroundTruth t = Truth({4.0, 0.0}, {{3.0, 0.0}, {4.0, 2.0}});
+  EXPECT_EQ(ClassifyEstimate({4.1, 0.0}, t), Identity::kOperator);
+  EXPECT_EQ(ClassifyEstimate({3.4, 0.0}, t), Identity::kBystander);  // 0.4 vs 0.6
+  EXPECT_EQ(ClassifyEstimate({3.6, 0.0}, t), Identity::kOperator);   // 0.4 vs 0.6
+  EXPECT_EQ(ClassifyEstimate({4.0, 1.0}, t), Identity::kNobody);     // 1 m from both
+  EXPECT_EQ(ClassifyEstimate({4.0, 1.4}, t), Identity::kBystander);  // 0.6 from bystander-2
+  EXPECT_EQ(ClassifyEstimate({4.69, 0.0}, t), Identity::kOperator);
+  EXPECT_EQ(ClassifyEstimate({4.71, 0.0}, t), Identity::kNobody);
+  EXPECT_EQ(ClassifyEstimate({4.5, 0.0}, t, 0.5), Identity::kOperator);  // inclusive radius
+  EXPECT_EQ(ClassifyEstimate({4.5, 0.0}, t, 0.25), Identity::kNobody);
+  EXPECT_EQ(ClassifyEstimate({3.5, 0.0}, t), Identity::kOperator);  // tie: the operator
+}
+
+TEST(SwitchCounterTest, CountsOperatorToBystanderTransitionsOnly) {
+  SwitchCounter c;
+  using I = Identity;
+  // Starts on a bystander: not a switch (never was on the operator).
+  for (I l : {I::kBystander, I::kOperator, I::kOperator, I::kBystander,              // 1
+              I::kBystander, I::kNobody, I::kOperator, I::kNobody, I::kBystander,    // 2
+              I::kOperator, I::kNobody, I::kNobody, I::kOperator, I::kBystander}) {  // 3
+    c.Add(l);
+  }
+  EXPECT_EQ(c.switches(), 3);
+  EXPECT_EQ(c.total(), 14);
+  EXPECT_EQ(c.labelled(), 10);
+  EXPECT_EQ(c.on_operator(), 5);
+  EXPECT_EQ(c.on_bystander(), 5);
+}
+
+TEST(SwitchCounterTest, ClearSwitchesHaveLeftTheOperator) {
+  // Operator at (4, 0), a bystander 0.6 m away at (4, 0.6).
+  const GroundTruth t = Truth({4.0, 0.0}, {{4.0, 0.6}});
+  SwitchCounter c;
+  auto add = [&](const Eigen::Vector2d& p) { c.Add(ClassifyEstimate(p, t), NearOperator(p, t)); };
+  add({4.0, 0.1});  // operator
+  add({4.0, 0.4});  // nearer the bystander, 0.4 m from the operator: ambiguous switch
+  add({4.0, 0.2});  // back
+  add({4.0, 1.0});  // 1 m from the operator, 0.4 m from the bystander: clear switch
+  EXPECT_EQ(c.switches(), 2);
+  EXPECT_EQ(c.clear_switches(), 1);
+  EXPECT_TRUE(NearOperator({4.0, 0.7}, t));
+  EXPECT_FALSE(NearOperator({4.0, 0.71}, t));
+}
+
+TEST(SwitchCounterTest, NoSwitchWhileOnTheOperator) {
+  SwitchCounter c;
+  for (int i = 0; i < 100; ++i) c.Add(i % 7 == 0 ? Identity::kNobody : Identity::kOperator);
+  EXPECT_EQ(c.switches(), 0);
+  EXPECT_EQ(c.on_bystander(), 0);
+}
+
+// ---------------------------------------------------------------------------
+// Re-acquisition.
+
+class ReacquisitionTest : public ::testing::Test {
+ protected:
+  absl::Time T(double s) const { return t0_ + absl::Milliseconds(std::llround(s * 1000.0)); }
+  // Visibility at 20 Hz over [from, to): in view where `in_view(t)`.
+  template <typename F>
+  void Visibility(ReacquisitionTimer* r, double from, double to, F in_view) const {
+    for (int k = static_cast<int>(std::lround(from * 20)); k < std::lround(to * 20); ++k) {
+      r->AddVisibility(T(k / 20.0), in_view(k / 20.0));
+    }
+  }
+  // Outputs at 50 Hz over [from, to) in `state`, available `latency` later.
+  void Outputs(ReacquisitionTimer* r, double from, double to, TargetState state,
+               double latency = 0.0) const {
+    for (int k = static_cast<int>(std::lround(from * 50)); k < std::lround(to * 50); ++k) {
+      r->AddOutput(T(k / 50.0), T(k / 50.0 + latency), state);
+    }
+  }
+  absl::Time t0_ = absl::FromUnixSeconds(1000);
+};
+
+TEST_F(ReacquisitionTest, TimesFromReturnToFirstTrackingOutput) {
+  ReacquisitionTimer r;
+  // In view [0, 2), out [2, 4), in [4, 10).
+  Visibility(&r, 0, 10, [](double t) { return t < 2.0 || t >= 4.0; });
+  Outputs(&r, 0, 2, TargetState::kTracking);
+  Outputs(&r, 2, 4.3, TargetState::kUwbOnly);
+  Outputs(&r, 4.3, 10, TargetState::kTracking, /*latency=*/0.1);
+  const ReacquisitionTimer::Result res = r.Compute();
+  EXPECT_EQ(res.returns, 1);
+  EXPECT_EQ(res.reacquired, 1);
+  EXPECT_EQ(res.missed, 0);
+  ASSERT_EQ(res.times_s.size(), 1u);
+  EXPECT_NEAR(res.times_s[0], 0.4, 1e-9);  // TRACKING at 4.3 s, available at 4.4 s
+  EXPECT_NEAR(res.mean_s, 0.4, 1e-9);
+  EXPECT_NEAR(res.max_s, 0.4, 1e-9);
+}
+
+TEST_F(ReacquisitionTest, ShortAbsencesAreNotReturns) {
+  ReacquisitionTimer r;
+  // Out for 0.95 s (samples 2.0 .. 2.9): less than 1 s.
+  Visibility(&r, 0, 6, [](double t) { return t < 2.0 || t >= 2.95; });
+  Outputs(&r, 0, 6, TargetState::kUwbOnly);
+  const ReacquisitionTimer::Result res = r.Compute();
+  EXPECT_EQ(res.returns, 0);
+  EXPECT_TRUE(std::isnan(res.mean_s));
+}
+
+TEST_F(ReacquisitionTest, MissedWhenNotTrackingBeforeLeavingAgain) {
+  ReacquisitionTimer r;
+  // Returns at 3 s and 8 s; the operator leaves again at 5 s.
+  Visibility(&r, 0, 12, [](double t) { return t < 1.0 || (t >= 3.0 && t < 5.0) || t >= 8.0; });
+  Outputs(&r, 0, 8.5, TargetState::kCoasting);
+  Outputs(&r, 5.0, 6.0, TargetState::kTracking);  // after the first interval ended: no credit
+  Outputs(&r, 8.5, 12, TargetState::kTracking, 0.1);
+  const ReacquisitionTimer::Result res = r.Compute();
+  EXPECT_EQ(res.returns, 2);
+  EXPECT_EQ(res.reacquired, 1);
+  EXPECT_EQ(res.missed, 1);
+  ASSERT_EQ(res.times_s.size(), 1u);
+  EXPECT_NEAR(res.times_s[0], 0.6, 1e-9);
+}
+
+TEST_F(ReacquisitionTest, StartOutOfViewCountsAndLateReturnIsCensored) {
+  ReacquisitionTimer r;
+  // Out [0, 1.5), in [1.5, 5), out [5, 9.6), in [9.6, 10): cut off by the end.
+  Visibility(&r, 0, 10, [](double t) { return (t >= 1.5 && t < 5.0) || t >= 9.6; });
+  Outputs(&r, 0, 2.0, TargetState::kSearching);
+  Outputs(&r, 2.0, 5.0, TargetState::kTracking);
+  Outputs(&r, 5.0, 10.0, TargetState::kUwbOnly);
+  const ReacquisitionTimer::Result res = r.Compute();
+  EXPECT_EQ(res.returns, 1);
+  EXPECT_EQ(res.censored, 1);
+  EXPECT_EQ(res.reacquired, 1);
+  EXPECT_NEAR(res.max_s, 0.5, 1e-9);
+}
+
+TEST_F(ReacquisitionTest, OrderOfInputsDoesNotMatter) {
+  ReacquisitionTimer a, b;
+  auto vis = [](double t) { return t < 2.0 || t >= 4.0; };
+  Visibility(&a, 0, 8, vis);
+  Outputs(&a, 4.5, 8, TargetState::kTracking, 0.05);
+  Outputs(&b, 4.5, 8, TargetState::kTracking, 0.05);
+  Visibility(&b, 4, 8, vis);
+  Visibility(&b, 0, 4, vis);
+  EXPECT_EQ(a.Compute().times_s, b.Compute().times_s);
+  EXPECT_NEAR(a.Compute().max_s, 0.55, 1e-9);
+}
+
+// ---------------------------------------------------------------------------
+// Time in state.
+
+TEST(StateCounterTest, Fractions) {
+  StateCounter c;
+  EXPECT_TRUE(std::isnan(c.fraction(TargetState::kTracking)));
+  for (int i = 0; i < 6; ++i) c.Add(TargetState::kTracking);
+  for (int i = 0; i < 3; ++i) c.Add(TargetState::kUwbOnly);
+  c.Add(TargetState::kSearching);
+  EXPECT_EQ(c.total(), 10);
+  EXPECT_DOUBLE_EQ(c.fraction(TargetState::kTracking), 0.6);
+  EXPECT_DOUBLE_EQ(c.fraction(TargetState::kUwbOnly), 0.3);
+  EXPECT_DOUBLE_EQ(c.fraction(TargetState::kSearching), 0.1);
+  EXPECT_DOUBLE_EQ(c.fraction(TargetState::kLost), 0.0);
+}
+
+// ---------------------------------------------------------------------------
+// Configuration.
+
+TEST(EvaluationConfigTest, SetsScenarioAndCalibratesTheAnchors) {
+  config::TetherConfig base = config::DefaultConfig();
+  ASSERT_GE(base.uwb.anchors.size(), 2u);
+  base.uwb.anchors[1].offset.polynomial = {0.05};  // a calibration of its own: kept
+  EvaluationOptions options;
+  options.scenario = "crossing";
+  options.seed = 9;
+  options.duration_s = 12.5;
+  const config::TetherConfig c = EvaluationConfig(base, options);
+  EXPECT_EQ(c.simulator.scenario, "crossing");
+  EXPECT_EQ(c.simulator.seed, 9u);
+  EXPECT_EQ(c.simulator.duration_s, 12.5);
+  EXPECT_EQ(c.uwb.anchors[0].offset.polynomial, sim::BuiltInRangeOffset(0).polynomial);
+  EXPECT_EQ(c.uwb.anchors[0].offset.polynomial, (std::vector<double>{0.02, 0.004}));
+  EXPECT_EQ(c.uwb.anchors[1].offset.polynomial, (std::vector<double>{0.05}));
+}
+
+// ---------------------------------------------------------------------------
+// A short run.
+
+std::vector<double> AllNumbers(const ScenarioResult& r) {
+  std::vector<double> v = {r.uwb_only.x_m,
+                           r.uwb_only.y_m,
+                           r.uwb_only.total_m,
+                           r.camera_only.x_m,
+                           r.camera_only.y_m,
+                           r.camera_only.total_m,
+                           r.per_frame.fused.total_m,
+                           r.per_frame.uwb_source.total_m,
+                           r.per_frame.camera_source.total_m,
+                           r.per_frame.estimator.all.total_m,
+                           r.per_frame.mean_pairing_gap_s};
+  for (const TrackerResult& t : r.trackers) {
+    v.push_back(t.estimator.all.x_m);
+    v.push_back(t.estimator.all.y_m);
+    v.push_back(t.estimator.all.total_m);
+    v.push_back(t.at_paired.total_m);
+    v.push_back(t.estimator.consistency.mean_nees);
+    v.push_back(t.estimator.consistency.coverage95);
+  }
+  return v;
+}
+
+TEST(RunScenarioTest, ShortRunIsDeterministicAndFinite) {
+  EvaluationOptions options;
+  options.scenario = "straight_walk";
+  options.duration_s = 10.0;
+  const absl::StatusOr<ScenarioResult> a = RunScenario(config::DefaultConfig(), options);
+  const absl::StatusOr<ScenarioResult> b = RunScenario(config::DefaultConfig(), options);
+  ASSERT_TRUE(a.ok()) << a.status();
+  ASSERT_TRUE(b.ok()) << b.status();
+  EXPECT_EQ(ScenarioJson(*a), ScenarioJson(*b));
+  EXPECT_THAT(ScenarioJson(*a), StartsWith("{\"scenario\":\"straight_walk\",\"seed\":1,"));
+  EXPECT_EQ(ScenarioJson(*a).find('\n'), std::string::npos);
+
+  // 10 s at 50 Hz UWB and 15 Hz camera (frames of the last 0.1 s are not emitted).
+  EXPECT_NEAR(a->uwb_cycles, 500, 2);
+  EXPECT_NEAR(a->camera_frames, 149, 2);
+  EXPECT_GT(a->uwb_only.n, 400);
+  EXPECT_GT(a->camera_only.n, 100);
+  EXPECT_GT(a->per_frame.fused.n, 100);
+  for (const TrackerResult& t : a->trackers) EXPECT_GT(t.estimator.with_position, 400);
+  for (double x : AllNumbers(*a)) {
+    EXPECT_TRUE(std::isfinite(x));
+    EXPECT_GE(x, 0.0);
+  }
+  // Plausibility, not tuning. UWB alone is accurate in range (x here, the
+  // operator walks straight out) and poor across it (0.6 m baseline); an
+  // obstructed range can collapse the fix onto the baseline, so only the
+  // line-of-sight cycles are bounded tightly.
+  EXPECT_GT(a->uwb_only_los.n, 300);
+  EXPECT_LT(a->uwb_only_los.x_m, 0.15);
+  EXPECT_GT(a->uwb_only_los.y_m, a->uwb_only_los.x_m);
+  EXPECT_LE(a->uwb_only_los.total_m, a->uwb_only.total_m);
+  // The camera is better across than in depth.
+  EXPECT_LT(a->camera_only.total_m, 0.3);
+  EXPECT_LT(a->camera_only.y_m, a->camera_only.x_m);
+  for (const TrackerResult& t : a->trackers) EXPECT_LT(t.estimator.all.total_m, 1.0);
+  // Targets that apply: fusion (pairs exist), coverage; not the switch target.
+  EXPECT_TRUE(a->targets.fusion_beats_sensors.has_value());
+  EXPECT_FALSE(a->targets.no_bystander_switch[0].has_value());
+  EXPECT_EQ(a->trackers[0].variant, "ranges");
+  EXPECT_EQ(a->trackers[1].variant, "closed_form");
+}
+
+TEST(RunScenarioTest, OtherSeedsDiffer) {
+  EvaluationOptions options;
+  options.scenario = "straight_walk";
+  options.duration_s = 3.0;
+  const absl::StatusOr<ScenarioResult> a = RunScenario(config::DefaultConfig(), options);
+  options.seed = 2;
+  const absl::StatusOr<ScenarioResult> b = RunScenario(config::DefaultConfig(), options);
+  ASSERT_TRUE(a.ok() && b.ok());
+  EXPECT_NE(ScenarioJson(*a), ScenarioJson(*b));
+}
+
+TEST(RunScenarioTest, Errors) {
+  EvaluationOptions options;
+  options.scenario = "nope";
+  options.duration_s = 1.0;
+  absl::StatusOr<ScenarioResult> r = RunScenario(config::DefaultConfig(), options);
+  EXPECT_EQ(r.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(std::string(r.status().message()), HasSubstr("scenario"));
+  options.scenario = "default";
+  for (double d : {0.0, -1.0, static_cast<double>(INFINITY), static_cast<double>(NAN)}) {
+    options.duration_s = d;
+    r = RunScenario(config::DefaultConfig(), options);
+    EXPECT_EQ(r.status().code(), absl::StatusCode::kInvalidArgument) << d;
+    EXPECT_THAT(std::string(r.status().message()), HasSubstr("duration"));
+  }
+}
+
+TEST(MarkdownReportTest, StatesTheCommandAndHasEveryScenario) {
+  EvaluationOptions options;
+  options.scenario = "crossing";
+  options.duration_s = 2.0;
+  const absl::StatusOr<ScenarioResult> a = RunScenario(config::DefaultConfig(), options);
+  ASSERT_TRUE(a.ok()) << a.status();
+  const std::string md = MarkdownReport({*a}, "tether evaluate --markdown x.md");
+  EXPECT_THAT(md, StartsWith("# Accuracy"));
+  EXPECT_THAT(md, HasSubstr("Generated by `tether evaluate --markdown x.md`"));
+  EXPECT_THAT(md, HasSubstr("| `crossing` | ranges |"));
+  EXPECT_THAT(md, HasSubstr("| `crossing` | closed_form |"));
+  EXPECT_THAT(md, HasSubstr("## What is measured"));
+}
+
+// ---------------------------------------------------------------------------
+// The command.
+
+struct BadArgs {
+  std::vector<std::string> args;
+  std::string mentions;
+};
+
+TEST(EvaluateArgsTest, Defaults) {
+  const absl::StatusOr<EvaluateArgs> a = ParseEvaluateArgs({});
+  ASSERT_TRUE(a.ok());
+  EXPECT_EQ(a->scenarios.size(), 7u);
+  EXPECT_EQ(a->scenarios.front(), "default");
+  EXPECT_EQ(a->seed, 1u);
+  EXPECT_EQ(a->duration_s, 60.0);
+  EXPECT_TRUE(a->config_path.empty());
+  EXPECT_TRUE(a->markdown_path.empty());
+}
+
+TEST(EvaluateArgsTest, ParsesEveryFlag) {
+  const std::vector<std::string> args = {
+      "--scenario", "crossing", "--scenario=behind", "--seed", "42", "--duration=12.5",
+      "--config",   "c.yaml",   "--markdown",        "out.md"};
+  const absl::StatusOr<EvaluateArgs> a = ParseEvaluateArgs(args);
+  ASSERT_TRUE(a.ok()) << a.status();
+  EXPECT_EQ(a->scenarios, (std::vector<std::string>{"crossing", "behind"}));
+  EXPECT_EQ(a->seed, 42u);
+  EXPECT_EQ(a->duration_s, 12.5);
+  EXPECT_EQ(a->config_path, "c.yaml");
+  EXPECT_EQ(a->markdown_path, "out.md");
+}
+
+TEST(EvaluateArgsTest, BadArgumentsNameTheArgument) {
+  const std::vector<BadArgs> cases = {
+      {{"--bogus"}, "--bogus"},
+      {{"stray"}, "stray"},
+      {{"--scenario"}, "--scenario: missing value"},
+      {{"--scenario", "nope"}, "--scenario \"nope\": unknown scenario; known: default,"},
+      {{"--scenario="}, "--scenario: missing value"},
+      {{"--seed", "abc"}, "--seed \"abc\""},
+      {{"--seed", "-1"}, "--seed \"-1\""},
+      {{"--seed", "1.5"}, "--seed \"1.5\""},
+      {{"--seed", "9223372036854775808"}, "--seed \"9223372036854775808\""},
+      {{"--seed", "1", "--seed", "2"}, "--seed: given more than once"},
+      {{"--duration", "0"}, "--duration \"0\""},
+      {{"--duration", "-3"}, "--duration \"-3\""},
+      {{"--duration", "inf"}, "--duration \"inf\""},
+      {{"--duration", "nan"}, "--duration \"nan\""},
+      {{"--duration", "ten"}, "--duration \"ten\""},
+      {{"--config"}, "--config: missing value"},
+      {{"--markdown="}, "--markdown: missing value"},
+  };
+  for (const BadArgs& c : cases) {
+    const absl::StatusOr<EvaluateArgs> a = ParseEvaluateArgs(c.args);
+    ASSERT_FALSE(a.ok()) << c.mentions;
+    EXPECT_EQ(a.status().code(), absl::StatusCode::kInvalidArgument);
+    EXPECT_THAT(std::string(a.status().message()), HasSubstr(c.mentions));
+
+    std::ostringstream out, err;
+    EXPECT_EQ(RunEvaluateCommand(c.args, out, err), 2) << c.mentions;
+    EXPECT_THAT(err.str(), HasSubstr(c.mentions));
+    EXPECT_EQ(out.str(), "");
+  }
+}
+
+TEST(EvaluateCommandTest, HelpAndMissingConfig) {
+  std::ostringstream out, err;
+  EXPECT_EQ(RunEvaluateCommand({"--help"}, out, err), 0);
+  EXPECT_THAT(out.str(), HasSubstr("Usage: tether evaluate"));
+  std::ostringstream out2, err2;
+  EXPECT_EQ(RunEvaluateCommand({"--config", "/nonexistent/tether.yaml"}, out2, err2), 2);
+  EXPECT_THAT(err2.str(), HasSubstr("--config /nonexistent/tether.yaml"));
+}
+
+TEST(EvaluateCommandTest, PrintsOneLinePerScenarioAndWritesMarkdown) {
+  const std::string md_path = ::testing::TempDir() + "/evaluation_test_report.md";
+  std::remove(md_path.c_str());
+  std::ostringstream out, err;
+  const std::vector<std::string> args = {"--scenario", "leave_fov", "--scenario", "behind",
+                                         "--duration", "2",         "--markdown", md_path};
+  ASSERT_EQ(RunEvaluateCommand(args, out, err), 0) << err.str();
+  std::istringstream lines(out.str());
+  std::string line;
+  std::vector<std::string> got;
+  while (std::getline(lines, line)) got.push_back(line);
+  ASSERT_EQ(got.size(), 2u);
+  EXPECT_THAT(got[0], StartsWith("{\"scenario\":\"leave_fov\""));
+  EXPECT_THAT(got[1], StartsWith("{\"scenario\":\"behind\""));
+  std::ifstream md(md_path);
+  std::stringstream text;
+  text << md.rdbuf();
+  EXPECT_THAT(text.str(), HasSubstr("Generated by `tether evaluate --scenario leave_fov "
+                                    "--scenario behind --duration 2 --markdown "));
+  EXPECT_THAT(text.str(), HasSubstr("| `behind` | closed_form |"));
+
+  std::ostringstream out2, err2;
+  EXPECT_EQ(RunEvaluateCommand(
+                {"--scenario", "behind", "--duration", "1", "--markdown", "/nonexistent-dir/x.md"},
+                out2, err2),
+            1);
+  EXPECT_THAT(err2.str(), HasSubstr("--markdown /nonexistent-dir/x.md"));
+}
+
+}  // namespace
+}  // namespace tether::evaluation

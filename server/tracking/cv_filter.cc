@@ -1,0 +1,144 @@
+#include "server/tracking/cv_filter.h"
+
+#include <cmath>
+
+#include "Eigen/Cholesky"
+#include "absl/strings/str_cat.h"
+
+namespace tether::tracking {
+
+CvFilter::CvFilter(const Eigen::Vector2d& p, const Eigen::Matrix2d& cov_p,
+                   double velocity_sigma_mps) {
+  x_.head<2>() = p;
+  x_.tail<2>().setZero();
+  P_.setZero();
+  P_.topLeftCorner<2, 2>() = cov_p;
+  P_.bottomRightCorner<2, 2>() =
+      Eigen::Matrix2d::Identity() * velocity_sigma_mps * velocity_sigma_mps;
+}
+
+void CvFilter::Predict(double dt_s, double accel_psd) {
+  if (!(dt_s > 0)) return;
+  Matrix4 F = Matrix4::Identity();
+  F(0, 2) = F(1, 3) = dt_s;
+  const double dt2 = dt_s * dt_s, dt3 = dt2 * dt_s;
+  Matrix4 Q = Matrix4::Zero();
+  Q(0, 0) = Q(1, 1) = accel_psd * dt3 / 3.0;
+  Q(0, 2) = Q(2, 0) = Q(1, 3) = Q(3, 1) = accel_psd * dt2 / 2.0;
+  Q(2, 2) = Q(3, 3) = accel_psd * dt_s;
+  x_ = F * x_;
+  P_ = F * P_ * F.transpose() + Q;
+  P_ = 0.5 * (P_ + P_.transpose());
+}
+
+absl::StatusOr<UpdateResult> CvFilter::Update(const Eigen::VectorXd& innovation,
+                                              const Eigen::MatrixXd& H, const Eigen::MatrixXd& R,
+                                              double gate) {
+  const Eigen::MatrixXd S = H * P_ * H.transpose() + R;
+  Eigen::LLT<Eigen::MatrixXd> llt(S);
+  if (llt.info() != Eigen::Success || !S.allFinite()) {
+    return absl::InvalidArgumentError("innovation covariance is not positive definite");
+  }
+  UpdateResult result;
+  result.dof = static_cast<int>(innovation.size());
+  result.nis = innovation.dot(llt.solve(innovation));
+  if (!(result.nis <= gate)) return result;  // gated (also catches NaN)
+  // K = P H^T S^-1, from S K^T = H P (S symmetric).
+  const Eigen::MatrixXd K = llt.solve(H * P_).transpose();
+  x_ += K * innovation;
+  const Matrix4 I_KH = Matrix4::Identity() - K * H;
+  P_ = I_KH * P_ * I_KH.transpose() + K * R * K.transpose();
+  P_ = 0.5 * (P_ + P_.transpose());
+  result.applied = true;
+  return result;
+}
+
+absl::StatusOr<UpdateResult> CvFilter::UpdatePosition(const Eigen::Vector2d& z,
+                                                      const Eigen::Matrix2d& R, double gate) {
+  Eigen::MatrixXd H = Eigen::MatrixXd::Zero(2, 4);
+  H(0, 0) = H(1, 1) = 1.0;
+  return Update(z - position(), H, R, gate);
+}
+
+absl::StatusOr<double> CvFilter::PositionNis(const Eigen::Vector2d& z,
+                                             const Eigen::Matrix2d& R) const {
+  const Eigen::Matrix2d S = position_cov() + R;
+  Eigen::LLT<Eigen::Matrix2d> llt(S);
+  if (llt.info() != Eigen::Success) {
+    return absl::InvalidArgumentError("innovation covariance is not positive definite");
+  }
+  const Eigen::Vector2d nu = z - position();
+  return nu.dot(llt.solve(nu));
+}
+
+namespace {
+
+// Range innovation and Jacobian at the current position.
+absl::Status RangeModel(const Vector4& x, const std::vector<Eigen::Vector2d>& anchors,
+                        const Eigen::VectorXd& ranges, Eigen::VectorXd* innovation,
+                        Eigen::MatrixXd* H) {
+  const int n = static_cast<int>(anchors.size());
+  if (n == 0 || ranges.size() != n) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("ranges: ", ranges.size(), " ranges for ", n, " anchors"));
+  }
+  innovation->resize(n);
+  *H = Eigen::MatrixXd::Zero(n, 4);
+  for (int i = 0; i < n; ++i) {
+    const Eigen::Vector2d d = x.head<2>() - anchors[i];
+    const double r = d.norm();
+    if (!(r > 1e-6)) return absl::InvalidArgumentError("prediction sits on an anchor");
+    (*innovation)(i) = ranges(i) - r;
+    H->block<1, 2>(i, 0) = d.transpose() / r;
+  }
+  return absl::OkStatus();
+}
+
+}  // namespace
+
+absl::StatusOr<UpdateResult> CvFilter::UpdateRanges(const std::vector<Eigen::Vector2d>& anchors_O,
+                                                    const Eigen::VectorXd& ranges,
+                                                    const Eigen::MatrixXd& R, double gate) {
+  Eigen::VectorXd nu;
+  Eigen::MatrixXd H;
+  absl::Status s = RangeModel(x_, anchors_O, ranges, &nu, &H);
+  if (!s.ok()) return s;
+  return Update(nu, H, R, gate);
+}
+
+absl::StatusOr<UpdateResult> CvFilter::UpdateMeanRange(
+    const std::vector<Eigen::Vector2d>& anchors_O, double mean_range, double variance,
+    double gate) {
+  if (anchors_O.empty()) return absl::InvalidArgumentError("ranges: no anchors");
+  Eigen::MatrixXd H = Eigen::MatrixXd::Zero(1, 4);
+  double h = 0.0;
+  for (const Eigen::Vector2d& a : anchors_O) {
+    const Eigen::Vector2d d = position() - a;
+    const double r = d.norm();
+    if (!(r > 1e-6)) return absl::InvalidArgumentError("prediction sits on an anchor");
+    h += r / anchors_O.size();
+    H.block<1, 2>(0, 0) += d.transpose() / (r * anchors_O.size());
+  }
+  Eigen::VectorXd nu(1);
+  nu(0) = mean_range - h;
+  Eigen::MatrixXd R(1, 1);
+  R(0, 0) = variance;
+  return Update(nu, H, R, gate);
+}
+
+absl::StatusOr<double> CvFilter::RangesNis(const std::vector<Eigen::Vector2d>& anchors_O,
+                                           const Eigen::VectorXd& ranges,
+                                           const Eigen::MatrixXd& R) const {
+  Eigen::VectorXd nu;
+  Eigen::MatrixXd H;
+  absl::Status s = RangeModel(x_, anchors_O, ranges, &nu, &H);
+  if (!s.ok()) return s;
+  const Eigen::MatrixXd S = H * P_ * H.transpose() + R;
+  Eigen::LLT<Eigen::MatrixXd> llt(S);
+  if (llt.info() != Eigen::Success) {
+    return absl::InvalidArgumentError("innovation covariance is not positive definite");
+  }
+  return nu.dot(llt.solve(nu));
+}
+
+}  // namespace tether::tracking

@@ -1,0 +1,80 @@
+#pragma once
+// Constant-velocity Kalman filter for one person on the floor, in the
+// odometry frame O.
+//
+// State x = [p_x, p_y, v_x, v_y] (m, m/s). Process model: white acceleration
+// with spectral density q [m^2/s^3] on each axis:
+//   F = [I dt I; 0 I],  Q = q [dt^3/3 I, dt^2/2 I; dt^2/2 I, dt I].
+// Measurements:
+//   - a position fix z (camera person fix, or the UWB closed form) with
+//     covariance R: H = [I 0];
+//   - UWB ranges to anchors a_i (their positions in O at capture time):
+//     h_i(x) = |p - a_i|, linearised at the prediction (EKF),
+//     H_i = [(p - a_i)^T / |p - a_i|, 0, 0].
+// Every update is in Joseph form, P = (I - K H) P (I - K H)^T + K R K^T, and
+// symmetrised, so P stays symmetric positive semi-definite.
+// Value type: thread-compatible.
+
+#include "Eigen/Core"
+#include "absl/status/statusor.h"
+
+namespace tether::tracking {
+
+using Vector4 = Eigen::Matrix<double, 4, 1>;
+using Matrix4 = Eigen::Matrix<double, 4, 4>;
+
+struct UpdateResult {
+  double nis = 0.0;  // normalised innovation squared, chi-square with `dof` if consistent
+  int dof = 0;
+  bool applied = false;  // false when gated out
+};
+
+class CvFilter {
+ public:
+  CvFilter() = default;
+  CvFilter(const Eigen::Vector2d& p, const Eigen::Matrix2d& cov_p, double velocity_sigma_mps);
+
+  // Propagates by dt >= 0 seconds.
+  void Predict(double dt_s, double accel_psd);
+
+  // Position update. Skipped (applied = false) when the innovation's NIS
+  // exceeds `gate` (pass infinity to disable). Errors on a non-PD covariance.
+  absl::StatusOr<UpdateResult> UpdatePosition(const Eigen::Vector2d& z, const Eigen::Matrix2d& R,
+                                              double gate);
+
+  // EKF range update on N ranges (N = ranges.size(), 1..4): anchors in O,
+  // ranges and their covariance R (N x N, to include the correlated anchor
+  // spacing uncertainty). Error when the prediction sits on an anchor.
+  absl::StatusOr<UpdateResult> UpdateRanges(const std::vector<Eigen::Vector2d>& anchors_O,
+                                            const Eigen::VectorXd& ranges,
+                                            const Eigen::MatrixXd& R, double gate);
+
+  // EKF update on the mean of ranges to several anchors, (1/N) sum |p - a_i|,
+  // with variance `variance`: the range information without the bearing
+  // information of their differences (used near the anchor baseline, where
+  // the difference saturates and its linearisation is biased).
+  absl::StatusOr<UpdateResult> UpdateMeanRange(const std::vector<Eigen::Vector2d>& anchors_O,
+                                               double mean_range, double variance, double gate);
+
+  // NIS of a position fix or of ranges without updating (for association).
+  absl::StatusOr<double> PositionNis(const Eigen::Vector2d& z, const Eigen::Matrix2d& R) const;
+  absl::StatusOr<double> RangesNis(const std::vector<Eigen::Vector2d>& anchors_O,
+                                   const Eigen::VectorXd& ranges, const Eigen::MatrixXd& R) const;
+
+  const Vector4& x() const { return x_; }
+  const Matrix4& P() const { return P_; }
+  Eigen::Vector2d position() const { return x_.head<2>(); }
+  Eigen::Matrix2d position_cov() const { return P_.topLeftCorner<2, 2>(); }
+  Eigen::Vector2d velocity() const { return x_.tail<2>(); }
+  Eigen::Matrix2d velocity_cov() const { return P_.bottomRightCorner<2, 2>(); }
+
+ private:
+  // Generic Joseph-form update with measurement Jacobian H (m x 4).
+  absl::StatusOr<UpdateResult> Update(const Eigen::VectorXd& innovation, const Eigen::MatrixXd& H,
+                                      const Eigen::MatrixXd& R, double gate);
+
+  Vector4 x_ = Vector4::Zero();
+  Matrix4 P_ = Matrix4::Identity();
+};
+
+}  // namespace tether::tracking

@@ -1,0 +1,140 @@
+#include "server/tracking/cv_filter.h"
+
+#include <cmath>
+#include <random>
+
+#include "Eigen/Eigenvalues"
+#include "gtest/gtest.h"
+
+namespace tether::tracking {
+namespace {
+
+void ExpectSymmetricPsd(const Matrix4& P) {
+  EXPECT_LT((P - P.transpose()).cwiseAbs().maxCoeff(), 1e-12);
+  Eigen::SelfAdjointEigenSolver<Matrix4> es(P);
+  EXPECT_GE(es.eigenvalues().minCoeff(), -1e-12);
+}
+
+TEST(CvFilterTest, PredictMatchesTheClosedForm) {
+  CvFilter f({1.0, 2.0}, Eigen::Matrix2d::Identity() * 0.01, 0.5);
+  const double q = 0.7, dt = 0.2;
+  f.Predict(dt, q);
+  // P = F P0 F^T + Q with P0 = diag(0.01, 0.01, 0.25, 0.25).
+  EXPECT_NEAR(f.P()(0, 0), 0.01 + dt * dt * 0.25 + q * dt * dt * dt / 3, 1e-15);
+  EXPECT_NEAR(f.P()(0, 2), dt * 0.25 + q * dt * dt / 2, 1e-15);
+  EXPECT_NEAR(f.P()(2, 2), 0.25 + q * dt, 1e-15);
+  EXPECT_NEAR(f.P()(0, 1), 0.0, 1e-15);
+  ExpectSymmetricPsd(f.P());
+}
+
+TEST(CvFilterTest, PositionUpdateIsTheBayesProduct) {
+  // With zero velocity coupling, the position update is 2-D fusion.
+  CvFilter f({0.0, 0.0}, Eigen::Matrix2d::Identity() * 0.04, 1.0);
+  Eigen::Matrix2d R;
+  R << 0.01, 0.002, 0.002, 0.09;
+  const Eigen::Vector2d z(0.3, -0.2);
+  auto r = f.UpdatePosition(z, R, std::numeric_limits<double>::infinity());
+  ASSERT_TRUE(r.ok());
+  EXPECT_TRUE(r->applied);
+  const Eigen::Matrix2d P0 = Eigen::Matrix2d::Identity() * 0.04;
+  const Eigen::Matrix2d expected_cov = (P0.inverse() + R.inverse()).inverse();
+  const Eigen::Vector2d expected_mean = expected_cov * (R.inverse() * z);
+  EXPECT_LT((f.position_cov() - expected_cov).cwiseAbs().maxCoeff(), 1e-12);
+  EXPECT_LT((f.position() - expected_mean).cwiseAbs().maxCoeff(), 1e-12);
+  // NIS = nu^T (P + R)^-1 nu.
+  EXPECT_NEAR(r->nis, z.dot((P0 + R).inverse() * z), 1e-12);
+  ExpectSymmetricPsd(f.P());
+}
+
+TEST(CvFilterTest, GateRejectsOutliersWithoutTouchingTheState) {
+  CvFilter f({0.0, 0.0}, Eigen::Matrix2d::Identity() * 0.01, 1.0);
+  const Vector4 x = f.x();
+  auto r = f.UpdatePosition({3.0, 0.0}, Eigen::Matrix2d::Identity() * 0.01, 13.8);
+  ASSERT_TRUE(r.ok());
+  EXPECT_FALSE(r->applied);
+  EXPECT_GT(r->nis, 13.8);
+  EXPECT_EQ(f.x(), x);
+  EXPECT_FALSE(f.UpdatePosition({0, 0}, Eigen::Matrix2d::Zero() - Eigen::Matrix2d::Identity(), 1e9)
+                   .ok());
+}
+
+TEST(CvFilterTest, RangeJacobianMatchesNumericDifferentiation) {
+  // One EKF step with a tiny prior: the update direction follows H; check H
+  // through the NIS's dependence on the ranges instead: NIS(z) is quadratic in
+  // z - h(x), so compare h(x) = |p - a| computed by the filter with the truth
+  // by evaluating NIS at z = h(x) (zero innovation).
+  CvFilter f({3.0, 1.0}, Eigen::Matrix2d::Identity() * 0.01, 1.0);
+  const std::vector<Eigen::Vector2d> anchors = {{0, -0.3}, {0, 0.3}};
+  Eigen::VectorXd z(2);
+  z << (Eigen::Vector2d(3, 1) - anchors[0]).norm(), (Eigen::Vector2d(3, 1) - anchors[1]).norm();
+  auto nis = f.RangesNis(anchors, z, Eigen::MatrixXd::Identity(2, 2) * 0.0025);
+  ASSERT_TRUE(nis.ok());
+  EXPECT_NEAR(*nis, 0.0, 1e-20);
+  // Linearisation: a small displacement of the truth changes the ranges by
+  // H dp; the EKF's predicted innovation covariance must equal H P H^T + R
+  // with the numeric H.
+  Eigen::Matrix<double, 2, 2> H_num;
+  const double h = 1e-6;
+  for (int k = 0; k < 2; ++k) {
+    Eigen::Vector2d dp = Eigen::Vector2d::Zero();
+    dp(k) = h;
+    for (int i = 0; i < 2; ++i) {
+      H_num(i, k) = ((Eigen::Vector2d(3, 1) + dp - anchors[i]).norm() -
+                     (Eigen::Vector2d(3, 1) - dp - anchors[i]).norm()) / (2 * h);
+    }
+  }
+  const Eigen::Vector2d nu(0.01, -0.02);
+  auto nis2 = f.RangesNis(anchors, z + nu, Eigen::MatrixXd::Identity(2, 2) * 0.0025);
+  ASSERT_TRUE(nis2.ok());
+  const Eigen::Matrix2d S = H_num * f.position_cov() * H_num.transpose() +
+                            Eigen::Matrix2d::Identity() * 0.0025;
+  EXPECT_NEAR(*nis2, nu.dot(S.inverse() * nu), 1e-6);
+}
+
+TEST(CvFilterTest, RangeUpdateConvergesAndStaysConsistent) {
+  // Monte Carlo: a target moving with constant velocity, ranged at 50 Hz by
+  // two anchors plus a lateral position fix at 15 Hz; the NEES of the state
+  // averages 4 (chi-square with 4 dof).
+  std::mt19937_64 rng(42);
+  std::normal_distribution<double> n01;
+  const std::vector<Eigen::Vector2d> anchors = {{0, -0.3}, {0, 0.3}};
+  const double q = 0.2, dt = 0.02, sigma = 0.05;
+  double nees_sum = 0;
+  int nees_count = 0;
+  for (int run = 0; run < 200; ++run) {
+    Vector4 truth;
+    truth << 4.0, 0.5, -0.3, 0.4;
+    CvFilter f(truth.head<2>() + Eigen::Vector2d(0.1 * n01(rng), 0.1 * n01(rng)),
+               Eigen::Matrix2d::Identity() * 0.01, 1.0);
+    for (int k = 1; k <= 150; ++k) {
+      // Truth with white acceleration of density q.
+      const double a_sigma = std::sqrt(q / dt);
+      const Eigen::Vector2d a(a_sigma * n01(rng), a_sigma * n01(rng));
+      truth.head<2>() += truth.tail<2>() * dt + 0.5 * a * dt * dt;
+      truth.tail<2>() += a * dt;
+      f.Predict(dt, q);
+      Eigen::VectorXd z(2);
+      for (int i = 0; i < 2; ++i) z(i) = (truth.head<2>() - anchors[i]).norm() + sigma * n01(rng);
+      ASSERT_TRUE(
+          f.UpdateRanges(anchors, z, Eigen::MatrixXd::Identity(2, 2) * sigma * sigma, 1e9).ok());
+      if (k % 3 == 0) {
+        const Eigen::Matrix2d R = Eigen::Vector2d(0.2 * 0.2, 0.02 * 0.02).asDiagonal();
+        const Eigen::Vector2d zc(truth(0) + 0.2 * n01(rng), truth(1) + 0.02 * n01(rng));
+        ASSERT_TRUE(f.UpdatePosition(zc, R, 1e9).ok());
+      }
+      ExpectSymmetricPsd(f.P());
+      if (k > 50) {
+        const Vector4 e = truth - f.x();
+        nees_sum += e.dot(f.P().ldlt().solve(e));
+        ++nees_count;
+      }
+    }
+  }
+  const double nees = nees_sum / nees_count;
+  // 20000 correlated samples: a loose band around 4.
+  EXPECT_GT(nees, 3.4) << "over-confident covariance is too pessimistic";
+  EXPECT_LT(nees, 4.8) << "the filter is over-confident";
+}
+
+}  // namespace
+}  // namespace tether::tracking

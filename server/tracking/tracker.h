@@ -1,0 +1,147 @@
+#pragma once
+// Tracking over time: one constant-velocity Kalman filter per person in the
+// odometry frame O, camera detections associated by an assignment over
+// Mahalanobis plus appearance cost, the UWB tag associated with the track that
+// agrees with it (the operator's), and the followed operator's state machine.
+//
+// Every measurement is fused at its capture time: a measurement older than the
+// newest one processed (camera frames arrive ~100 ms after capture) rolls the
+// tracker back to the state before it and re-runs the later measurements
+// (buffer and re-run, over TrackingConfig::history).
+//
+// The tracker never silently switches the followed track to someone else: the
+// operator's track changes only when UWB agrees with another track for
+// kSwitchCycles consecutive cycles (the tag moved with that person) or that
+// track's face or body matches the operator's templates.
+//
+// Deterministic (a pure function of its inputs and their order). Not
+// thread-safe: the engine thread owns it. No gRPC, no OpenCV.
+
+#include <deque>
+#include <map>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "absl/time/time.h"
+#include "server/config/config.h"
+#include "server/measurements/estimates.h"
+#include "server/measurements/measurements.h"
+#include "server/tracking/cv_filter.h"
+
+namespace tether::tracking {
+
+// A planar pose of R in O.
+struct RobotPose {
+  Eigen::Vector2d p_OR = Eigen::Vector2d::Zero();
+  double yaw_rad = 0.0;
+  Eigen::Vector2d ToO(const Eigen::Vector2d& p_R) const;
+  Eigen::Vector2d ToR(const Eigen::Vector2d& p_O) const;
+  Eigen::Matrix2d R_OR() const;
+};
+
+struct TrackerCounters {
+  uint64_t uwb_updates = 0;
+  uint64_t camera_updates = 0;
+  uint64_t gated_uwb = 0;      // UWB cycles rejected by the chi-square gate
+  uint64_t gated_camera = 0;   // detections that matched no track and started one
+  uint64_t late = 0;           // measurements fused by re-running history
+  uint64_t too_late = 0;       // older than the history: dropped
+  uint64_t uwb_errors = 0;     // invalid ranges
+  uint64_t obstructed = 0;     // ranges flagged by the obstruction rule
+  uint64_t operator_switches = 0;
+};
+
+struct TrackerOutput {
+  std::optional<TargetEstimate> target;
+  std::vector<TrackEstimate> track_changes;
+};
+
+class Tracker {
+ public:
+  // UWB must agree with another track this many consecutive cycles to move
+  // the operator to it.
+  static constexpr int kSwitchCycles = 10;
+
+  explicit Tracker(const config::TetherConfig& config);
+
+  // The operator to follow ("" = none) and their identity templates
+  // (L2-normalised face and body embeddings; may be empty).
+  void SetTarget(const std::string& operator_name, std::vector<std::vector<float>> face_templates,
+                 std::vector<std::vector<float>> body_templates);
+  const std::string& target() const { return target_; }
+
+  TrackerOutput Process(const Measurement& m);
+
+  // Live tracks in R at the newest processed time.
+  std::vector<TrackEstimate> Tracks() const;
+  const TrackerCounters& counters() const { return state_.counters; }
+
+ private:
+  struct Track {
+    uint64_t id = 0;
+    CvFilter filter;
+    absl::Time time;  // the filter's time
+    TrackEstimate::Status status = TrackEstimate::Status::kTentative;
+    int hits = 0;
+    std::optional<absl::Time> last_camera;
+    std::optional<absl::Time> last_uwb;
+    std::vector<float> appearance;  // running mean of body embeddings (normalised)
+    double face_score = -1.0;       // best recent face cosine to the operator's templates
+    double body_score = -1.0;       // running body cosine to the operator's templates
+    // The newest sensor fixes behind the track, for display (robot frame).
+    std::optional<SourceFix> uwb_fix, camera_fix;
+  };
+  // Everything re-run rolls back.
+  struct State {
+    std::map<uint64_t, Track> tracks;
+    uint64_t next_id = 1;
+    uint64_t operator_track = 0;
+    uint64_t switch_candidate = 0;
+    int switch_count = 0;
+    TargetState follower = TargetState::kNoTarget;
+    std::string follower_reason;
+    std::string pending_reason;  // an operator-track change, for the next reason
+
+    bool reacquiring = false;
+    int reacquire_confirmations = 0;
+    std::optional<absl::Time> newest;
+    TrackerCounters counters;
+  };
+  struct HistoryEntry {
+    absl::Time capture;
+    Measurement m;
+    State before;
+  };
+
+  // Applies one measurement to state_ at its capture time.
+  TrackerOutput Apply(const Measurement& m, bool emit);
+  void ApplyCamera(const PersonDetections& d, std::vector<TrackEstimate>* changes);
+  void ApplyUwb(const UwbRanging& r, std::vector<TrackEstimate>* changes);
+  void PredictAll(absl::Time t);
+  // The operator's track had a UWB update within TrackingConfig::uwb_fresh of t.
+  bool UwbFresh(absl::Time t) const;
+  void Lifecycle(absl::Time t, std::vector<TrackEstimate>* changes);
+  void UpdateFollower(absl::Time t);
+  TargetEstimate MakeTarget(absl::Time t);
+  TrackEstimate ToEstimate(const Track& track, const RobotPose& pose) const;
+  RobotPose PoseAt(absl::Time t) const;
+  double OperatorSimilarity(const std::vector<float>& e,
+                            const std::vector<std::vector<float>>& templates) const;
+  void SetOperatorTrack(uint64_t id, const std::string& reason);
+  Track& NewTrack(absl::Time t, const Eigen::Vector2d& p_O, const Eigen::Matrix2d& cov_O);
+
+  config::TetherConfig config_;
+  std::string target_;
+  std::vector<std::vector<float>> face_templates_, body_templates_;
+  double gate1_, gate2_;  // chi-square gates for 1 and 2 degrees of freedom
+  State state_;
+  std::deque<HistoryEntry> history_;
+  // What was published: never rolled back by a re-run.
+  uint64_t sequence_ = 0;
+  TargetState emitted_ = TargetState::kNoTarget;
+  bool emitted_any_ = false;
+  std::map<absl::Time, Odometry> odometry_;  // robot poses by capture time
+};
+
+}  // namespace tether::tracking

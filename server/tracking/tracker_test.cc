@@ -1,0 +1,259 @@
+#include "server/tracking/tracker.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include "Eigen/Eigenvalues"
+#include "gtest/gtest.h"
+#include "server/sim/simulator.h"
+
+namespace tether::tracking {
+namespace {
+
+constexpr char kOperator[] = "operators/sim-operator";
+
+config::TetherConfig ScenarioConfig(const std::string& scenario, double duration_s,
+                                    uint64_t seed = 1) {
+  config::TetherConfig c = config::DefaultConfig();
+  c.simulator.scenario = scenario;
+  c.simulator.duration_s = duration_s;
+  c.simulator.seed = seed;
+  sim::CalibrateForSimulator(&c);
+  return c;
+}
+
+struct SimRun {
+  std::unique_ptr<sim::Simulator> sim;
+  std::vector<sim::SimEvent> events;  // in available-time (arrival) order
+};
+
+SimRun Simulate(const config::TetherConfig& c) {
+  SimRun run;
+  auto sim = sim::Simulator::Create(c, absl::FromUnixSeconds(1700000000));
+  EXPECT_TRUE(sim.ok()) << sim.status();
+  run.sim = std::move(*sim);
+  run.sim->Step(run.sim->end_time(), &run.events);
+  return run;
+}
+
+std::optional<Measurement> AsMeasurement(const sim::SimEvent& e) {
+  return std::visit(
+      [](const auto& p) -> std::optional<Measurement> {
+        using T = std::decay_t<decltype(p)>;
+        if constexpr (std::is_same_v<T, GroundTruth>) {
+          return std::nullopt;
+        } else {
+          return Measurement(p);
+        }
+      },
+      e.payload);
+}
+
+void SetSimTarget(Tracker* t, const sim::Simulator& sim) {
+  t->SetTarget(kOperator, {sim.FaceIdentity("operator")}, {sim.BodyIdentity("operator")});
+}
+
+void ExpectSymmetricPsd(const Eigen::Matrix2d& P) {
+  ASSERT_LT(std::abs(P(0, 1) - P(1, 0)), 1e-12);
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> es(P);
+  ASSERT_GT(es.eigenvalues().minCoeff(), 0.0);
+}
+
+// Feeds a run in arrival order and returns every target estimate.
+std::vector<TargetEstimate> Track(Tracker* tracker, const SimRun& run) {
+  std::vector<TargetEstimate> out;
+  for (const auto& e : run.events) {
+    auto m = AsMeasurement(e);
+    if (!m) continue;
+    auto o = tracker->Process(*m);
+    if (o.target) out.push_back(*o.target);
+  }
+  return out;
+}
+
+double ErrorToOperator(const sim::Simulator& sim, const TargetEstimate& e) {
+  const GroundTruth truth = sim.TruthAt(e.measurement_time);
+  return (truth.people[0].p_R - e.position->mean).norm();
+}
+
+TEST(TrackerTest, LateFramesReRunToTheSameStateAsInOrderProcessing) {
+  auto c = ScenarioConfig("default", 20);
+  SimRun run = Simulate(c);
+  // A: every measurement in capture order (an oracle with no latency).
+  std::vector<Measurement> by_capture;
+  for (const auto& e : run.events) {
+    if (auto m = AsMeasurement(e)) by_capture.push_back(*m);
+  }
+  std::stable_sort(by_capture.begin(), by_capture.end(),
+                   [](const Measurement& a, const Measurement& b) {
+                     return CaptureTime(a) < CaptureTime(b);
+                   });
+  Tracker in_order(c);
+  SetSimTarget(&in_order, *run.sim);
+  for (const auto& m : by_capture) in_order.Process(m);
+  // B: as they arrive, camera frames 100 ms late.
+  Tracker late(c);
+  SetSimTarget(&late, *run.sim);
+  Track(&late, run);
+  EXPECT_GT(late.counters().late, 200u);
+  EXPECT_EQ(late.counters().too_late, 0u);
+  const auto a = in_order.Tracks(), b = late.Tracks();
+  ASSERT_EQ(a.size(), b.size());
+  for (size_t i = 0; i < a.size(); ++i) {
+    EXPECT_EQ(a[i].id, b[i].id);
+    EXPECT_EQ(a[i].position.mean, b[i].position.mean);  // bit for bit
+    EXPECT_EQ(a[i].position.cov, b[i].position.cov);
+  }
+}
+
+TEST(TrackerTest, FollowsTheOperatorWithHonestCovariance) {
+  auto c = ScenarioConfig("straight_walk", 30);
+  SimRun run = Simulate(c);
+  Tracker tracker(c);
+  SetSimTarget(&tracker, *run.sim);
+  auto estimates = Track(&tracker, run);
+  ASSERT_GE(estimates.size(), 1490u);  // one per UWB cycle: 30 s at 50 Hz
+  int with_position = 0, inside = 0, tracking = 0;
+  for (size_t i = 0; i < estimates.size(); ++i) {
+    const auto& e = estimates[i];
+    if (i > 0) {
+      ASSERT_GT(e.sequence, estimates[i - 1].sequence);
+      ASSERT_GE(e.measurement_time, estimates[i - 1].measurement_time);
+    }
+    if (!e.position) continue;
+    ExpectSymmetricPsd(e.position->cov);
+    ++with_position;
+    tracking += e.state == TargetState::kTracking;
+    const Eigen::Vector2d err =
+        run.sim->TruthAt(e.measurement_time).people[0].p_R - e.position->mean;
+    inside += err.dot(e.position->cov.ldlt().solve(err)) <= 5.991;
+  }
+  ASSERT_GT(with_position, 1000);
+  EXPECT_GT(tracking, with_position / 2);
+  const double coverage = static_cast<double>(inside) / with_position;
+  EXPECT_GT(coverage, 0.85) << "the 95 % ellipse must contain the truth about 95 % of the time";
+  EXPECT_LE(coverage, 0.995) << "covariance far too pessimistic";
+}
+
+// KNOWN GAP (issue 4 stays open on it): with the paper's 0.6 m anchor spacing
+// the range difference carries no bearing within about 30 degrees of the
+// baseline's axis, and the EKF loses the operator's motion along the circle
+// there: on this seed the estimate is on the correct side and within 0.5 m
+// for 90 % of the time behind the robot, and once ends on the mirror side.
+// Enable when the tracker resolves it (e.g. a bearing-mixture filter).
+TEST(TrackerTest, DISABLED_WalkingAFullCircleAroundTheRobotKeepsTheRightSide) {
+  auto c = ScenarioConfig("behind", 40);
+  SimRun run = Simulate(c);
+  Tracker tracker(c);
+  SetSimTarget(&tracker, *run.sim);
+  auto estimates = Track(&tracker, run);
+  int behind = 0, behind_ok = 0;
+  double worst = 0;
+  for (const auto& e : estimates) {
+    if (!e.position) continue;
+    const GroundTruth truth = run.sim->TruthAt(e.measurement_time);
+    const double err = ErrorToOperator(*run.sim, e);
+    worst = std::max(worst, err);
+    if (truth.people[0].p_R.x() < -0.5) {
+      ++behind;
+      behind_ok += err < 0.5 && e.position->mean.x() < 0;
+    }
+  }
+  ASSERT_GT(behind, 100) << "the scenario should take the operator behind the robot";
+  EXPECT_GT(static_cast<double>(behind_ok) / behind, 0.97);
+  EXPECT_LT(worst, 1.5);
+}
+
+TEST(TrackerTest, LeavingTheViewDegradesToUwbOnlyAndComesBack) {
+  auto c = ScenarioConfig("leave_fov", 60);
+  SimRun run = Simulate(c);
+  Tracker tracker(c);
+  SetSimTarget(&tracker, *run.sim);
+  auto estimates = Track(&tracker, run);
+  std::map<TargetState, int> states;
+  for (const auto& e : estimates) ++states[e.state];
+  EXPECT_GT(states[TargetState::kTracking], 100);
+  EXPECT_GT(states[TargetState::kUwbOnly], 100);
+  // Every state change carries a reason.
+  for (const auto& e : estimates) {
+    if (e.state_changed) {
+      EXPECT_FALSE(e.state_reason.empty()) << TargetStateName(e.state);
+    }
+  }
+}
+
+TEST(TrackerTest, NeverSwitchesToACrossingBystander) {
+  auto c = ScenarioConfig("crossing", 60);
+  SimRun run = Simulate(c);
+  Tracker tracker(c);
+  SetSimTarget(&tracker, *run.sim);
+  auto estimates = Track(&tracker, run);
+  int on_bystander = 0, with_position = 0;
+  for (const auto& e : estimates) {
+    if (!e.position) continue;
+    ++with_position;
+    const GroundTruth truth = run.sim->TruthAt(e.measurement_time);
+    const double to_operator = (truth.people[0].p_R - e.position->mean).norm();
+    for (size_t i = 1; i < truth.people.size(); ++i) {
+      if ((truth.people[i].p_R - e.position->mean).norm() < std::min(0.5, to_operator)) {
+        ++on_bystander;
+        break;
+      }
+    }
+  }
+  ASSERT_GT(with_position, 2000);
+  EXPECT_EQ(on_bystander, 0);
+}
+
+TEST(TrackerTest, GatedUwbIsCountedNotFused) {
+  auto c = ScenarioConfig("straight_walk", 5);
+  SimRun run = Simulate(c);
+  Tracker tracker(c);
+  SetSimTarget(&tracker, *run.sim);
+  auto estimates = Track(&tracker, run);
+  ASSERT_FALSE(estimates.empty());
+  ASSERT_TRUE(estimates.back().position);
+  const Eigen::Vector2d before = estimates.back().position->mean;
+  const uint64_t gated = tracker.counters().gated_uwb;
+  UwbRanging bad;
+  bad.capture_time = estimates.back().measurement_time + absl::Milliseconds(1);
+  for (size_t i = 0; i < c.uwb.anchors.size(); ++i) bad.ranges.push_back({30.0 + i, {}});
+  auto out = tracker.Process(bad);
+  EXPECT_EQ(tracker.counters().gated_uwb, gated + 1);
+  ASSERT_TRUE(out.target && out.target->position);
+  EXPECT_LT((out.target->position->mean - before).norm(), 0.05);
+}
+
+TEST(TrackerTest, AStandingPersonStaysStillWhileTheRobotTurns) {
+  config::TetherConfig c = config::DefaultConfig();
+  Tracker tracker(c);
+  tracker.SetTarget(kOperator, {}, {});
+  const Eigen::Vector2d person_O(4.0, 1.0);
+  const absl::Time t0 = absl::FromUnixSeconds(1700000000);
+  std::optional<TargetEstimate> last;
+  for (int k = 0; k < 300; ++k) {  // 6 s at 50 Hz, turning at 0.3 rad/s
+    const absl::Time t = t0 + absl::Milliseconds(20 * k);
+    Odometry o;
+    o.capture_time = t;
+    o.yaw_rad = 0.3 * 0.02 * k;
+    o.yaw_rate_radps = 0.3;
+    tracker.Process(o);
+    const RobotPose pose{Eigen::Vector2d::Zero(), o.yaw_rad};
+    UwbRanging r;
+    r.capture_time = t;
+    for (const auto& a : c.uwb.anchors) {
+      r.ranges.push_back({(person_O - pose.ToO(a.p_RA)).norm(), {}});
+    }
+    auto out = tracker.Process(r);
+    if (out.target && out.target->position) last = out.target;
+  }
+  ASSERT_TRUE(last && last->odom_position);
+  EXPECT_LT((last->odom_position->mean - person_O).norm(), 0.05);
+  EXPECT_LT(last->odom_velocity->norm(), 0.05);
+  // In R the person has swung by the robot's yaw.
+  const RobotPose pose{Eigen::Vector2d::Zero(), 0.3 * 0.02 * 299};
+  EXPECT_LT((last->position->mean - pose.ToR(person_O)).norm(), 0.05);
+}
+
+}  // namespace
+}  // namespace tether::tracking

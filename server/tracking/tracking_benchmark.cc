@@ -1,0 +1,34 @@
+// Kalman predict and update with fixed-size Eigen (the tracker's filter).
+#include "benchmark/benchmark.h"
+#include "server/tracking/cv_filter.h"
+
+namespace tether::tracking {
+namespace {
+
+void BM_CvPredictUpdatePosition(benchmark::State& state) {
+  CvFilter f({4.0, 1.0}, Eigen::Matrix2d::Identity() * 0.01, 1.0);
+  const Eigen::Matrix2d R = Eigen::Vector2d(0.02, 0.001).asDiagonal();
+  for (auto _ : state) {
+    f.Predict(0.02, 0.5);
+    auto r = f.UpdatePosition({4.0, 1.0}, R, 1e9);
+    benchmark::DoNotOptimize(r);
+  }
+}
+BENCHMARK(BM_CvPredictUpdatePosition);
+
+void BM_CvPredictUpdateRanges(benchmark::State& state) {
+  CvFilter f({4.0, 1.0}, Eigen::Matrix2d::Identity() * 0.01, 1.0);
+  const std::vector<Eigen::Vector2d> anchors = {{0, -0.3}, {0, 0.3}};
+  Eigen::VectorXd z(2);
+  z << (Eigen::Vector2d(4, 1) - anchors[0]).norm(), (Eigen::Vector2d(4, 1) - anchors[1]).norm();
+  const Eigen::MatrixXd R = Eigen::MatrixXd::Identity(2, 2) * 0.0025;
+  for (auto _ : state) {
+    f.Predict(0.02, 0.5);
+    auto r = f.UpdateRanges(anchors, z, R, 1e9);
+    benchmark::DoNotOptimize(r);
+  }
+}
+BENCHMARK(BM_CvPredictUpdateRanges);
+
+}  // namespace
+}  // namespace tether::tracking
