@@ -534,6 +534,7 @@ void ReadCamera(Context& ctx, const YAML::Node& node, const std::string& path,
            {"sigma_row_px", Number(ctx, &out->sigma_row_px, Range::Positive())},
            {"min_depth_m", Number(ctx, &out->min_depth_m, Range::Positive())},
            {"max_depth_m", Number(ctx, &out->max_depth_m, Range::Positive())},
+           {"person_sigma_m", Number(ctx, &out->person_sigma_m, Range::NonNegative())},
            {"pose", [&](const YAML::Node& n, const std::string& p) {
               ReadMap(ctx, n, p,
                       {{"x_m", Number(ctx, &pose.x_m)},

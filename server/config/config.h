@@ -83,7 +83,7 @@ struct TrackingConfig {
   Estimator estimator = Estimator::kTracker;
   UwbUpdate uwb_update = UwbUpdate::kRanges;
   // Constant-velocity model: white-acceleration spectral density [m^2/s^3].
-  double accel_psd = 0.5;
+  double accel_psd = 0.3;
   // Measurements whose Mahalanobis distance to the prediction exceeds the
   // chi-square quantile at this probability are rejected (and counted).
   double gate_probability = 0.999;

@@ -313,6 +313,12 @@ absl::StatusOr<PersonFix> PersonFromKeypoints(const CameraConfig& config,
   // Keypoint errors on one body are strongly correlated (shared depth bias,
   // shared detector error), so averaging does not shrink the covariance.
   fix.ground_R.cov = cov_sum / static_cast<double>(used);
+  // The median of the visible keypoints is a proxy for the body's centre (the
+  // point the tag and the tracker follow): the body's extent (shoulders
+  // +/- 0.2 m, the face 0.1 m forward, whichever parts are in view) adds an
+  // isotropic error on the floor.
+  fix.ground_R.cov +=
+      Eigen::Matrix2d::Identity() * config.person_sigma_m * config.person_sigma_m;
   fix.keypoints_used = used;
   return fix;
 }

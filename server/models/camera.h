@@ -50,6 +50,10 @@ struct CameraConfig {
   double sigma_disparity_px = 0.4; // sigma_d (the paper's calibrated value)
   double sigma_col_px = 3.0;       // sigma_c
   double sigma_row_px = 3.0;       // sigma_r
+  // Standard deviation of the keypoint median as an estimate of the body's
+  // centre on the floor (body extent, partial views); added isotropically to
+  // a person fix's covariance. 0 = keypoint measurement noise only.
+  double person_sigma_m = 0.03;
   double min_depth_m = 0.3;        // valid depth range
   double max_depth_m = 10.0;
   // Pose of C in R: p_R = X_RC * p_C.

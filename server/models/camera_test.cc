@@ -374,7 +374,9 @@ TEST(PersonFromKeypointsTest, MedianIsRobustToAnOutlierDepth) {
   std::sort(ys.begin(), ys.end());
   EXPECT_NEAR(person->ground_R.mean.y(), ys[3], 1e-12);
   // Mean, not mean / n: keypoint errors on one body are correlated.
-  EXPECT_TRUE(person->ground_R.cov.isApprox(cov_sum / 7.0, 1e-12));
+  const double body = config.person_sigma_m * config.person_sigma_m;
+  EXPECT_TRUE(person->ground_R.cov.isApprox(cov_sum / 7.0 + Eigen::Matrix2d::Identity() * body,
+                                            1e-12));
 }
 
 TEST(PersonFromKeypointsTest, InvalidDepthsAreIgnoredAndEvenCountsAverage) {
