@@ -64,9 +64,73 @@ class RejectedWriter final : public grpc::ServerWriteReactor<T> {
 
 }  // namespace
 
-// ------------------------------------------------------------ StreamTargetPose
+// ------------------------------------------------------------ Stream reactors
 
-class PoseStream final : public grpc::ServerWriteReactor<v1::TargetPose> {
+// A server stream that sends only the newest state: the subclass keeps what
+// is pending (under mu_) and builds the next message when the previous write
+// has finished. At most one write is in flight; finishing waits for it.
+template <typename Msg>
+class ConflatingWriter : public grpc::ServerWriteReactor<Msg> {
+ public:
+  // Sends the next message if there is one and no write is in flight.
+  void MaybeWrite(absl::Time now) {
+    const Msg* next = nullptr;
+    {
+      absl::MutexLock lock(&mu_);
+      if (in_flight_ || finish_requested_) return;
+      next = NextLocked(now);
+      if (next == nullptr) return;
+      in_flight_ = true;
+    }
+    this->StartWrite(next);
+  }
+
+  void RequestFinish(const grpc::Status& status) {
+    {
+      absl::MutexLock lock(&mu_);
+      if (finish_requested_) return;
+      finish_requested_ = true;
+      final_status_ = status;
+      if (in_flight_) return;  // OnWriteDone finishes
+    }
+    this->Finish(status);
+  }
+
+  void OnWriteDone(bool ok) override {
+    bool finish_now = false;
+    {
+      absl::MutexLock lock(&mu_);
+      in_flight_ = false;
+      finish_now = finish_requested_;
+    }
+    if (finish_now) {
+      this->Finish(final_status_);
+      return;
+    }
+    if (!ok) {
+      RequestFinish(grpc::Status(grpc::StatusCode::CANCELLED, "write failed: client gone"));
+      return;
+    }
+    MaybeWrite(absl::Now());
+  }
+
+  void OnCancel() override { RequestFinish(grpc::Status::CANCELLED); }
+
+ protected:
+  // The next message to write, or nullptr; it must stay valid until the write
+  // is done (the subclass owns it and changes it only here).
+  virtual const Msg* NextLocked(absl::Time now) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) = 0;
+
+  absl::Mutex mu_;
+  bool finish_requested_ ABSL_GUARDED_BY(mu_) = false;
+
+ private:
+  bool in_flight_ ABSL_GUARDED_BY(mu_) = false;
+  grpc::Status final_status_;  // written before finish_requested_ is set
+};
+
+// StreamTargetPose: the newest pose, shared between subscribers.
+class PoseStream final : public ConflatingWriter<v1::TargetPose> {
  public:
   PoseStream(TrackerService* service, absl::Duration min_period, bool include_sources)
       : service_(service), min_period_(min_period), include_sources_(include_sources) {}
@@ -82,73 +146,31 @@ class PoseStream final : public grpc::ServerWriteReactor<v1::TargetPose> {
     MaybeWrite(now);
   }
 
-  // Sends the pending pose if the rate limit now allows it.
-  void MaybeWrite(absl::Time now) {
-    {
-      absl::MutexLock lock(&mu_);
-      if (in_flight_ || finish_requested_ || pending_ == nullptr) return;
-      if (now - last_write_ < min_period_) return;
-      in_flight_msg_ = std::move(pending_);
-      pending_.reset();
-      in_flight_ = true;
-      last_write_ = now;
-    }
-    StartWrite(in_flight_msg_.get());
-  }
-
-  void RequestFinish(const grpc::Status& status) {
-    {
-      absl::MutexLock lock(&mu_);
-      if (finish_requested_) return;
-      finish_requested_ = true;
-      final_status_ = status;
-      if (in_flight_) return;  // OnWriteDone finishes
-    }
-    Finish(status);
-  }
-
-  void OnWriteDone(bool ok) override {
-    bool finish_now = false;
-    {
-      absl::MutexLock lock(&mu_);
-      in_flight_ = false;
-      in_flight_msg_.reset();
-      finish_now = finish_requested_;
-    }
-    if (finish_now) {
-      Finish(final_status_);
-      return;
-    }
-    if (!ok) {
-      RequestFinish(grpc::Status(grpc::StatusCode::CANCELLED, "write failed: client gone"));
-      return;
-    }
-    MaybeWrite(absl::Now());
-  }
-
-  void OnCancel() override { RequestFinish(grpc::Status::CANCELLED); }
-
   void OnDone() override {
     service_->RemovePoseStream(this);
     delete this;
   }
 
  private:
+  const v1::TargetPose* NextLocked(absl::Time now) override ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
+    if (pending_ == nullptr || now - last_write_ < min_period_) return nullptr;
+    in_flight_msg_ = std::move(pending_);
+    pending_.reset();
+    last_write_ = now;
+    return in_flight_msg_.get();
+  }
+
   TrackerService* const service_;
   const absl::Duration min_period_;
   const bool include_sources_;
-  absl::Mutex mu_;
   std::shared_ptr<const v1::TargetPose> pending_ ABSL_GUARDED_BY(mu_);
-  std::shared_ptr<const v1::TargetPose> in_flight_msg_;  // set only while !in_flight_
-  bool in_flight_ ABSL_GUARDED_BY(mu_) = false;
-  bool finish_requested_ ABSL_GUARDED_BY(mu_) = false;
-  grpc::Status final_status_;
+  std::shared_ptr<const v1::TargetPose> in_flight_msg_ ABSL_GUARDED_BY(mu_);
   absl::Time last_write_ ABSL_GUARDED_BY(mu_) = absl::InfinitePast();
 };
 
-// ------------------------------------------------------------ StreamTracks
-
-class TracksStream final : public grpc::ServerWriteReactor<v1::StreamTracksResponse> {
+// StreamTracks: a snapshot, then the newest state of each changed track, then
+// heartbeats when idle.
+class TracksStream final : public ConflatingWriter<v1::StreamTracksResponse> {
  public:
   TracksStream(TrackerService* service, absl::Duration min_period, absl::Duration heartbeat)
       : service_(service), min_period_(min_period), heartbeat_(heartbeat) {}
@@ -176,96 +198,57 @@ class TracksStream final : public grpc::ServerWriteReactor<v1::StreamTracksRespo
     if (pending_.size() > kMaxPendingTracks) overflowed_ = true;
   }
 
-  void MaybeWrite(absl::Time now) {
-    {
-      absl::MutexLock lock(&mu_);
-      if (in_flight_ || finish_requested_) return;
-      if (overflowed_) {
-        // Too far behind: start over from the current state.
-        overflowed_ = false;
-        pending_.clear();
-        order_.clear();
-        snapshot_pending_ = true;
-        snapshot_ = service_->engine_->Tracks();
-        snapshot_time_ = now;
-      }
-      msg_.Clear();
-      if (snapshot_pending_) {
-        snapshot_pending_ = false;
-        auto* snap = msg_.mutable_snapshot();
-        for (const TrackEstimate& t : snapshot_) protoconv::ToProto(t, snap->add_tracks());
-        *snap->mutable_measurement_time() = protoconv::ToProto(snapshot_time_);
-        snapshot_.clear();
-      } else if (!order_.empty() && now - last_write_ >= min_period_) {
-        const uint64_t id = order_.front();
-        order_.pop_front();
-        protoconv::ToProto(pending_[id], msg_.mutable_update());
-        pending_.erase(id);
-      } else if (order_.empty() && now - last_write_ >= heartbeat_) {
-        msg_.mutable_heartbeat();
-      } else {
-        return;
-      }
-      msg_.set_sequence(++sequence_);
-      *msg_.mutable_publish_time() = protoconv::ToProto(absl::Now());
-      in_flight_ = true;
-      last_write_ = now;
-    }
-    StartWrite(&msg_);
-  }
-
-  void RequestFinish(const grpc::Status& status) {
-    {
-      absl::MutexLock lock(&mu_);
-      if (finish_requested_) return;
-      finish_requested_ = true;
-      final_status_ = status;
-      if (in_flight_) return;
-    }
-    Finish(status);
-  }
-
-  void OnWriteDone(bool ok) override {
-    bool finish_now = false;
-    {
-      absl::MutexLock lock(&mu_);
-      in_flight_ = false;
-      finish_now = finish_requested_;
-    }
-    if (finish_now) {
-      Finish(final_status_);
-      return;
-    }
-    if (!ok) {
-      RequestFinish(grpc::Status(grpc::StatusCode::CANCELLED, "write failed: client gone"));
-      return;
-    }
-    MaybeWrite(absl::Now());
-  }
-
-  void OnCancel() override { RequestFinish(grpc::Status::CANCELLED); }
-
   void OnDone() override {
     service_->RemoveTracksStream(this);
     delete this;
   }
 
  private:
+  const v1::StreamTracksResponse* NextLocked(absl::Time now) override
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
+    if (overflowed_) {
+      // Too far behind: start over from the current state.
+      overflowed_ = false;
+      pending_.clear();
+      order_.clear();
+      snapshot_pending_ = true;
+      snapshot_ = service_->engine_->Tracks();
+      snapshot_time_ = now;
+    }
+    msg_.Clear();
+    if (snapshot_pending_) {
+      snapshot_pending_ = false;
+      auto* snap = msg_.mutable_snapshot();
+      for (const TrackEstimate& t : snapshot_) protoconv::ToProto(t, snap->add_tracks());
+      *snap->mutable_measurement_time() = protoconv::ToProto(snapshot_time_);
+      snapshot_.clear();
+    } else if (!order_.empty() && now - last_write_ >= min_period_) {
+      const uint64_t id = order_.front();
+      order_.pop_front();
+      protoconv::ToProto(pending_[id], msg_.mutable_update());
+      pending_.erase(id);
+    } else if (order_.empty() && now - last_write_ >= heartbeat_) {
+      msg_.mutable_heartbeat();
+    } else {
+      return nullptr;
+    }
+    msg_.set_sequence(++sequence_);
+    *msg_.mutable_publish_time() = protoconv::ToProto(absl::Now());
+    last_write_ = now;
+    return &msg_;
+  }
+
   TrackerService* const service_;
   const absl::Duration min_period_;
   const absl::Duration heartbeat_;
-  absl::Mutex mu_;
   bool snapshot_pending_ ABSL_GUARDED_BY(mu_) = false;
   std::vector<TrackEstimate> snapshot_ ABSL_GUARDED_BY(mu_);
   absl::Time snapshot_time_ ABSL_GUARDED_BY(mu_);
   std::map<uint64_t, TrackEstimate> pending_ ABSL_GUARDED_BY(mu_);
   std::deque<uint64_t> order_ ABSL_GUARDED_BY(mu_);
   bool overflowed_ ABSL_GUARDED_BY(mu_) = false;
-  v1::StreamTracksResponse msg_;  // written only while !in_flight_
+  v1::StreamTracksResponse msg_ ABSL_GUARDED_BY(mu_);
   uint64_t sequence_ ABSL_GUARDED_BY(mu_) = 0;
-  bool in_flight_ ABSL_GUARDED_BY(mu_) = false;
-  bool finish_requested_ ABSL_GUARDED_BY(mu_) = false;
-  grpc::Status final_status_;
   absl::Time last_write_ ABSL_GUARDED_BY(mu_) = absl::InfinitePast();
 };
 
