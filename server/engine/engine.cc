@@ -144,7 +144,7 @@ void Engine::Record(const v1::LogRecord& record) {
 
 void Engine::Dispatch(const std::variant<Measurement, TargetChange>& input, absl::Time now) {
   if (const auto* change = std::get_if<TargetChange>(&input)) {
-    pipeline_.SetTarget(change->operator_name);
+    pipeline_.SetTarget(change->operator_name, change->body_templates);
     if (tracker_) {
       tracker_->SetTarget(change->operator_name, change->face_templates, change->body_templates);
     }

@@ -27,6 +27,19 @@ constexpr absl::Duration kCoastAfter = absl::Milliseconds(200);
 constexpr absl::Duration kDeleteAfter = absl::Seconds(1);
 // Walking speed bound used to widen the association gate between frames.
 constexpr double kMaxSpeedMps = 2.0;
+// A body embedding below this cosine to every template is someone else.
+constexpr double kBodyMatch = 0.45;
+
+double Cosine(const std::vector<float>& a, const std::vector<float>& b) {
+  if (a.empty() || a.size() != b.size()) return -1.0;
+  double dot = 0, na = 0, nb = 0;
+  for (size_t i = 0; i < a.size(); ++i) {
+    dot += double(a[i]) * b[i];
+    na += double(a[i]) * a[i];
+    nb += double(b[i]) * b[i];
+  }
+  return na > 0 && nb > 0 ? dot / std::sqrt(na * nb) : -1.0;
+}
 
 models::Gaussian2 Widened(const models::Gaussian2& g, double dt_s) {
   models::Gaussian2 out = g;
@@ -40,7 +53,9 @@ models::Gaussian2 Widened(const models::Gaussian2& g, double dt_s) {
 Pipeline::Pipeline(const config::TetherConfig& config)
     : config_(config), held_ranges_(config.uwb.anchors.size()) {}
 
-void Pipeline::SetTarget(const std::string& operator_name) {
+void Pipeline::SetTarget(const std::string& operator_name,
+                         std::vector<std::vector<float>> body_templates) {
+  body_templates_ = std::move(body_templates);
   if (operator_name == target_) return;
   target_ = operator_name;
   last_target_.reset();
@@ -157,6 +172,7 @@ PipelineOutput Pipeline::ProcessUwb(const UwbRanging& r) {
     const double dt = absl::ToDoubleSeconds(absl::AbsDuration(r.capture_time - frame->capture_time));
     for (size_t c = 0; c < candidates.size(); ++c) {
       for (size_t p = 0; p < frame->people.size(); ++p) {
+        if (!frame->may_be_operator[p]) continue;
         auto d2 = models::MahalanobisSquared(candidates[c], Widened(frame->people[p], dt));
         if (d2.ok() && *d2 < best_d2) {
           best_d2 = *d2;
@@ -243,6 +259,14 @@ PipelineOutput Pipeline::ProcessCamera(const PersonDetections& d) {
       continue;
     }
     frame.people.push_back(fix->ground_R);
+    // Without an embedding or templates, identity cannot rule anyone out.
+    bool may_be_operator = true;
+    if (!body_templates_.empty() && !person.body_embedding.empty()) {
+      double best = -1.0;
+      for (const auto& t : body_templates_) best = std::max(best, Cosine(person.body_embedding, t));
+      may_be_operator = best >= kBodyMatch;
+    }
+    frame.may_be_operator.push_back(may_be_operator);
   }
   frame.track_ids = UpdateTracks(d.capture_time, frame.people, &out.track_changes);
   last_frame_ = std::move(frame);
@@ -259,6 +283,7 @@ PipelineOutput Pipeline::ProcessCamera(const PersonDetections& d) {
     int best = -1;
     double best_d2 = gate;
     for (size_t p = 0; p < last_frame_->people.size(); ++p) {
+      if (!last_frame_->may_be_operator[p]) continue;
       auto d2 = models::MahalanobisSquared(Widened(*last_target_, dt), last_frame_->people[p]);
       if (d2.ok() && *d2 <= best_d2) {
         best_d2 = *d2;

@@ -42,8 +42,11 @@ class Pipeline {
   explicit Pipeline(const config::TetherConfig& config);
 
   // The operator to follow ("operators/{id}"), or "" for none. The UWB tag is
-  // worn by the followed operator.
-  void SetTarget(const std::string& operator_name);
+  // worn by the followed operator. With templates (L2-normalised body
+  // embeddings), a camera person whose body embedding does not match them is
+  // not paired with the UWB fix (the paper picks the operator by identity).
+  void SetTarget(const std::string& operator_name,
+                 std::vector<std::vector<float>> body_templates = {});
   const std::string& target() const { return target_; }
 
   PipelineOutput Process(const Measurement& m);
@@ -59,6 +62,7 @@ class Pipeline {
     absl::Time capture_time;
     std::vector<models::Gaussian2> people;  // ground-plane fixes in R
     std::vector<uint64_t> track_ids;        // the track each person fed
+    std::vector<bool> may_be_operator;      // not ruled out by identity
   };
   struct HeldRange {
     double range_m = 0.0;
@@ -82,6 +86,7 @@ class Pipeline {
 
   config::TetherConfig config_;
   std::string target_;
+  std::vector<std::vector<float>> body_templates_;
   uint64_t sequence_ = 0;
 
   std::optional<CameraFrame> last_frame_;

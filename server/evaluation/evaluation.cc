@@ -529,7 +529,7 @@ absl::StatusOr<ScenarioResult> RunScenario(const config::TetherConfig& base,
                    sim::Simulator::Create(config, start, sim_options));
 
   Pipeline pipeline(config);
-  pipeline.SetTarget(kOperatorName);
+  pipeline.SetTarget(kOperatorName, {sim->BodyIdentity(kOperatorId)});
   OrderedQueue queue(absl::Seconds(config.simulator.camera_latency_s) + kReorderMargin);
 
   std::array<config::TetherConfig, 2> tracker_configs = {config, config};
