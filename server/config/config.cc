@@ -31,6 +31,26 @@ namespace tether::config {
 
 TetherConfig DefaultConfig() { return TetherConfig{}; }
 
+bool LoadToolConfig(const std::string& tool, const std::string& path, std::ostream& err,
+                    TetherConfig* out) {
+  if (path.empty()) {
+    *out = DefaultConfig();
+    return true;
+  }
+  absl::StatusOr<TetherConfig> loaded = LoadConfigFile(path);
+  if (!loaded.ok()) {
+    err << tool << ": --config " << path << ": ";
+    if (absl::IsInvalidArgument(loaded.status())) {
+      err << "the configuration has problems:\n" << loaded.status().message() << "\n";
+    } else {
+      err << loaded.status().message() << "\n";
+    }
+    return false;
+  }
+  *out = *std::move(loaded);
+  return true;
+}
+
 namespace {
 
 constexpr double kPi = 3.14159265358979323846;

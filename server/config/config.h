@@ -6,6 +6,7 @@
 // Thread-compatible; no global state.
 
 #include <cstdint>
+#include <ostream>
 #include <string>
 #include <vector>
 
@@ -140,6 +141,12 @@ std::string FormatProblem(const ConfigProblem& problem, const std::string& file_
 absl::StatusOr<TetherConfig> ParseConfig(const std::string& yaml_text,
                                          const std::string& file_name = "<config>");
 absl::StatusOr<TetherConfig> LoadConfigFile(const std::string& path);
+
+// For command-line tools: the file's configuration, or the defaults when
+// `path` is empty. On failure writes "TOOL: --config PATH: ..." (every problem,
+// one per line) to `err` and returns false.
+bool LoadToolConfig(const std::string& tool, const std::string& path, std::ostream& err,
+                    TetherConfig* out);
 
 // Lower-level variant for tests: every problem, unformatted, sorted by position
 // (problems without a line last). `out` receives the defaults overlaid with every

@@ -5,6 +5,7 @@
 #include <limits>
 
 #include "server/models/fusion.h"
+#include "server/models/similarity.h"
 #include "server/models/uwb.h"
 
 namespace tether {
@@ -30,16 +31,6 @@ constexpr double kMaxSpeedMps = 2.0;
 // A body embedding below this cosine to every template is someone else.
 constexpr double kBodyMatch = 0.45;
 
-double Cosine(const std::vector<float>& a, const std::vector<float>& b) {
-  if (a.empty() || a.size() != b.size()) return -1.0;
-  double dot = 0, na = 0, nb = 0;
-  for (size_t i = 0; i < a.size(); ++i) {
-    dot += double(a[i]) * b[i];
-    na += double(a[i]) * a[i];
-    nb += double(b[i]) * b[i];
-  }
-  return na > 0 && nb > 0 ? dot / std::sqrt(na * nb) : -1.0;
-}
 
 models::Gaussian2 Widened(const models::Gaussian2& g, double dt_s) {
   models::Gaussian2 out = g;
@@ -263,7 +254,9 @@ PipelineOutput Pipeline::ProcessCamera(const PersonDetections& d) {
     bool may_be_operator = true;
     if (!body_templates_.empty() && !person.body_embedding.empty()) {
       double best = -1.0;
-      for (const auto& t : body_templates_) best = std::max(best, Cosine(person.body_embedding, t));
+      for (const auto& t : body_templates_) {
+        best = std::max(best, models::CosineSimilarity(person.body_embedding, t));
+      }
       may_be_operator = best >= kBodyMatch;
     }
     frame.may_be_operator.push_back(may_be_operator);

@@ -129,20 +129,8 @@ int RunEvaluateCommand(absl::Span<const std::string> args, std::ostream& out, st
     out << EvaluateUsage();
     return 0;
   }
-  config::TetherConfig base = config::DefaultConfig();
-  if (!parsed->config_path.empty()) {
-    absl::StatusOr<config::TetherConfig> loaded = config::LoadConfigFile(parsed->config_path);
-    if (!loaded.ok()) {
-      err << "tether evaluate: --config " << parsed->config_path << ": ";
-      if (absl::IsInvalidArgument(loaded.status())) {
-        err << "the configuration has problems:\n" << loaded.status().message() << "\n";
-      } else {
-        err << loaded.status().message() << "\n";
-      }
-      return 2;
-    }
-    base = *std::move(loaded);
-  }
+  config::TetherConfig base;
+  if (!config::LoadToolConfig("tether evaluate", parsed->config_path, err, &base)) return 2;
 
   std::vector<ScenarioResult> results;
   for (const std::string& scenario : parsed->scenarios) {

@@ -439,20 +439,8 @@ int RunUncertaintyCommand(absl::Span<const std::string> args, std::ostream& out,
     out << UncertaintyUsage();
     return 0;
   }
-  config::TetherConfig config = config::DefaultConfig();
-  if (!parsed->config_path.empty()) {
-    absl::StatusOr<config::TetherConfig> loaded = config::LoadConfigFile(parsed->config_path);
-    if (!loaded.ok()) {
-      err << "tether uncertainty: --config " << parsed->config_path << ": ";
-      if (absl::IsInvalidArgument(loaded.status())) {
-        err << "the configuration has problems:\n" << loaded.status().message() << "\n";
-      } else {
-        err << loaded.status().message() << "\n";
-      }
-      return 2;
-    }
-    config = *std::move(loaded);
-  }
+  config::TetherConfig config;
+  if (!config::LoadToolConfig("tether uncertainty", parsed->config_path, err, &config)) return 2;
   const UncertaintyReport report = ComputeUncertainty(config, *parsed);
   WriteUncertaintyJson(report, out);
   out.flush();

@@ -8,6 +8,7 @@
 #include "absl/strings/str_format.h"
 #include "server/models/camera.h"
 #include "server/models/gaussian.h"
+#include "server/models/similarity.h"
 #include "server/models/uwb.h"
 #include "server/tracking/assignment.h"
 
@@ -27,17 +28,6 @@ constexpr absl::Duration kUwbRestart = absl::Seconds(1);
 // Running-mean weight of a new body embedding.
 constexpr double kAppearanceRate = 0.2;
 
-double Cosine(const std::vector<float>& a, const std::vector<float>& b) {
-  if (a.empty() || a.size() != b.size()) return -1.0;
-  double dot = 0, na = 0, nb = 0;
-  for (size_t i = 0; i < a.size(); ++i) {
-    dot += double(a[i]) * b[i];
-    na += double(a[i]) * a[i];
-    nb += double(b[i]) * b[i];
-  }
-  if (na <= 0 || nb <= 0) return -1.0;
-  return dot / std::sqrt(na * nb);
-}
 
 std::string TrackLabel(uint64_t id) { return absl::StrCat("tracks/", id); }
 
@@ -205,7 +195,7 @@ Tracker::Track& Tracker::NewTrack(absl::Time t, const Eigen::Vector2d& p_O,
 double Tracker::OperatorSimilarity(const std::vector<float>& e,
                                    const std::vector<std::vector<float>>& templates) const {
   double best = -1.0;
-  for (const auto& t : templates) best = std::max(best, Cosine(e, t));
+  for (const auto& t : templates) best = std::max(best, models::CosineSimilarity(e, t));
   return best;
 }
 
@@ -275,7 +265,8 @@ void Tracker::ApplyCamera(const PersonDetections& d, std::vector<TrackEstimate>*
         continue;
       }
       double c = *nis;
-      const double cos = Cosine(track.appearance, detections[j].source->body_embedding);
+      const double cos =
+          models::CosineSimilarity(track.appearance, detections[j].source->body_embedding);
       if (cos > -1.0) c += config_.tracking.appearance_weight * (1.0 - cos);
       cost(i, j) = c;
     }
