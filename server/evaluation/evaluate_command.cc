@@ -13,7 +13,9 @@
 #include "absl/strings/str_join.h"
 #include "server/config/config.h"
 #include "server/evaluation/evaluation.h"
+#include "server/common/status_macros.h"
 #include "server/sim/scenarios.h"
+#include "server/tools/flags.h"
 
 namespace tether::evaluation {
 namespace {
@@ -46,34 +48,13 @@ std::string EvaluateUsage() {
 absl::StatusOr<EvaluateArgs> ParseEvaluateArgs(absl::Span<const std::string> args) {
   EvaluateArgs parsed;
   bool seen_seed = false, seen_duration = false, seen_config = false, seen_markdown = false;
-  for (size_t i = 0; i < args.size(); ++i) {
-    const std::string& arg = args[i];
-    if (arg == "--help" || arg == "-h") {
-      parsed.help = true;
-      continue;
-    }
-    std::string name = arg;
-    std::optional<std::string> value;
-    if (absl::StartsWith(arg, "--")) {
-      const size_t eq = arg.find('=');
-      if (eq != std::string::npos) {
-        name = arg.substr(0, eq);
-        value = arg.substr(eq + 1);
-      }
-    }
-    if (name != "--scenario" && name != "--seed" && name != "--duration" && name != "--config" &&
-        name != "--markdown") {
-      if (absl::StartsWith(arg, "-")) {
-        return absl::InvalidArgumentError(absl::StrCat("unknown flag \"", arg, "\""));
-      }
-      return absl::InvalidArgumentError(absl::StrCat("unexpected argument \"", arg, "\""));
-    }
-    if (!value) {
-      if (i + 1 >= args.size()) {
-        return absl::InvalidArgumentError(absl::StrCat(name, ": missing value"));
-      }
-      value = args[++i];
-    }
+  ASSIGN_OR_RETURN(const tools::Flags flags,
+                   tools::SplitFlags(args, {"--scenario", "--seed", "--duration", "--config",
+                                            "--markdown"}));
+  parsed.help = flags.help;
+  for (const tools::Flag& flag : flags.flags) {
+    const std::string& name = flag.name;
+    const std::string* value = &flag.value;
     if (value->empty()) return absl::InvalidArgumentError(absl::StrCat(name, ": missing value"));
     auto once = [&](bool* seen) -> absl::Status {
       if (*seen) return absl::InvalidArgumentError(absl::StrCat(name, ": given more than once"));

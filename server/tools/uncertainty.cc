@@ -12,6 +12,8 @@
 #include "server/models/camera.h"
 #include "server/models/fusion.h"
 #include "server/models/uwb.h"
+#include "server/common/status_macros.h"
+#include "server/tools/flags.h"
 #include "server/tools/json_writer.h"
 
 namespace tether::tools {
@@ -179,33 +181,12 @@ configuration (the paper's figure 12). Prints one JSON object per position.
 
 absl::StatusOr<UncertaintyArgs> ParseUncertaintyArgs(absl::Span<const std::string> args) {
   UncertaintyArgs parsed;
-  for (size_t i = 0; i < args.size(); ++i) {
-    const std::string& arg = args[i];
-    if (arg == "--help" || arg == "-h") {
-      parsed.help = true;
-      continue;
-    }
-    std::string name = arg;
-    std::optional<std::string> value;
-    if (absl::StartsWith(arg, "--")) {
-      const size_t eq = arg.find('=');
-      if (eq != std::string::npos) {
-        name = arg.substr(0, eq);
-        value = arg.substr(eq + 1);
-      }
-    }
-    if (name != "--config" && name != "--at" && name != "--svg" && name != "--height") {
-      if (absl::StartsWith(arg, "-")) {
-        return absl::InvalidArgumentError(absl::StrCat("unknown flag \"", arg, "\""));
-      }
-      return absl::InvalidArgumentError(absl::StrCat("unexpected argument \"", arg, "\""));
-    }
-    if (!value) {
-      if (i + 1 >= args.size()) {
-        return absl::InvalidArgumentError(absl::StrCat(name, ": missing value"));
-      }
-      value = args[++i];
-    }
+  ASSIGN_OR_RETURN(const Flags flags,
+                   SplitFlags(args, {"--config", "--at", "--svg", "--height"}));
+  parsed.help = flags.help;
+  for (const Flag& flag : flags.flags) {
+    const std::string& name = flag.name;
+    const std::string* value = &flag.value;
     if (name == "--at") {
       absl::StatusOr<Eigen::Vector2d> p = ParsePosition(*value);
       if (!p.ok()) return p.status();
