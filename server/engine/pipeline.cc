@@ -28,6 +28,9 @@ constexpr absl::Duration kCoastAfter = absl::Milliseconds(200);
 constexpr absl::Duration kDeleteAfter = absl::Seconds(1);
 // Walking speed bound used to widen the association gate between frames.
 constexpr double kMaxSpeedMps = 2.0;
+// A camera frame this recent still vouches for the target (state TRACKING,
+// the mirror side), though only a synchronous one is fused.
+constexpr absl::Duration kAssociationGap = absl::Milliseconds(150);
 // A body embedding below this cosine to every template is someone else.
 constexpr double kBodyMatch = 0.45;
 
@@ -147,11 +150,11 @@ PipelineOutput Pipeline::ProcessUwb(const UwbRanging& r) {
     return out;
   }
 
-  // The camera frame nearest in time, if close enough to pair (the paper's
-  // per-frame pairing).
+  // The last camera frame, if recent enough to vouch for the target (and to
+  // pick the mirror); it is fused only when synchronous with this cycle.
   const CameraFrame* frame = nullptr;
   if (last_frame_ && absl::AbsDuration(r.capture_time - last_frame_->capture_time) <=
-                         config_.fusion.max_pairing_gap) {
+                         kAssociationGap) {
     frame = &*last_frame_;
   }
 
@@ -174,12 +177,19 @@ PipelineOutput Pipeline::ProcessUwb(const UwbRanging& r) {
     }
   }
   const double gate = models::ChiSquare2Quantile(config_.fusion.gate_probability);
-  const bool paired = best_person >= 0 && best_d2 <= gate;
+  const bool agrees = best_person >= 0 && best_d2 <= gate;
+  // The paper fuses simultaneous measurements: a frame is fused once, with
+  // the first UWB cycle within max_pairing_gap of its capture (at 50 Hz UWB,
+  // at most 20 ms later). Fusing an older frame would carry the person's
+  // motion since its capture into the estimate.
+  const bool fuse = agrees && !frame->fused &&
+                    absl::AbsDuration(r.capture_time - frame->capture_time) <=
+                        config_.fusion.max_pairing_gap;
 
-  // Front/back: the camera decides when it pairs; otherwise the side nearest
+  // Front/back: the camera decides when it agrees; otherwise the side nearest
   // the last estimate; otherwise the front (where the camera looks).
   size_t chosen = 0;
-  if (paired) {
+  if (agrees) {
     chosen = static_cast<size_t>(best_candidate);
   } else if (candidates.size() == 2 && last_target_ && last_target_time_ &&
              r.capture_time - *last_target_time_ <= kSideMemory) {
@@ -203,20 +213,24 @@ PipelineOutput Pipeline::ProcessUwb(const UwbRanging& r) {
     cam_source.measurement_time = frame->capture_time;
     cam_source.estimate = frame->people[best_person];
     cam_source.mahalanobis_squared = best_d2;
-    cam_source.used = paired;
+    cam_source.used = false;
     uwb_source.mahalanobis_squared = best_d2;
-    if (paired) {
+    if (agrees) {
+      // Both sensors see the target; between synchronous frames the
+      // position is the UWB fix's.
+      e.state = TargetState::kTracking;
+      MarkUwbTrack(frame->track_ids[best_person], &out.track_changes);
+    } else {
+      ++fusion_rejections_;
+    }
+    if (fuse) {
       const models::Gaussian2 pair[] = {uwb, frame->people[best_person]};
       auto fused = models::Fuse(pair);
       if (fused.ok()) {
         e.position = *fused;
-        e.state = TargetState::kTracking;
-        MarkUwbTrack(frame->track_ids[best_person], &out.track_changes);
-      } else {
-        cam_source.used = false;
+        cam_source.used = true;
+        last_frame_->fused = true;
       }
-    } else {
-      ++fusion_rejections_;
     }
     e.sources.push_back(uwb_source);
     e.sources.push_back(cam_source);

@@ -63,6 +63,7 @@ class Pipeline {
     std::vector<models::Gaussian2> people;  // ground-plane fixes in R
     std::vector<uint64_t> track_ids;        // the track each person fed
     std::vector<bool> may_be_operator;      // not ruled out by identity
+    bool fused = false;                     // already fused with a UWB cycle
   };
   struct HeldRange {
     double range_m = 0.0;

@@ -266,6 +266,10 @@ absl::StatusOr<CameraPoint> BackProject(const CameraConfig& config, const PixelM
   return out;
 }
 
+// How far a keypoint can be from the body's median and still be the same
+// body (half a shoulder width plus an arm).
+constexpr double kBodyExtentM = 0.5;
+
 absl::StatusOr<PersonFix> PersonFromKeypoints(const CameraConfig& config,
                                               const std::vector<PixelMeasurement>& keypoints,
                                               int min_keypoints) {
@@ -273,35 +277,60 @@ absl::StatusOr<PersonFix> PersonFromKeypoints(const CameraConfig& config,
     return absl::InvalidArgumentError(
         absl::StrCat("min_keypoints must be at least 1, got ", min_keypoints));
   }
-  std::vector<double> xs;
-  std::vector<double> ys;
-  xs.reserve(keypoints.size());
-  ys.reserve(keypoints.size());
-  Eigen::Matrix2d cov_sum = Eigen::Matrix2d::Zero();
+  const double rho_px = config.keypoint_pixel_correlation;
+  const double rho_z = config.keypoint_depth_correlation;
+  if (!(rho_px >= 0.0 && rho_px <= 1.0 && rho_z >= 0.0 && rho_z <= 1.0)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("keypoint correlations must be in [0, 1], got pixel ", rho_px, ", depth ",
+                     rho_z));
+  }
+  // The common and the independent part of each keypoint's error, each
+  // propagated through that keypoint's own Jacobian (BackProject with scaled
+  // sigmas: the map from (c, r, z) to the floor is linear in C_sigma).
+  CameraConfig common_config = config;
+  common_config.sigma_disparity_px = config.sigma_disparity_px * std::sqrt(rho_z);
+  CameraConfig independent_config = config;
+  independent_config.sigma_disparity_px = config.sigma_disparity_px * std::sqrt(1.0 - rho_z);
+  struct Part {
+    Eigen::Vector2d p;
+    Eigen::Matrix2d common_cov;
+    Eigen::Matrix2d independent_cov;
+  };
+  std::vector<Part> parts;
+  parts.reserve(keypoints.size());
   PersonFix fix;
   absl::Status last_rejection;
   for (const PixelMeasurement& kp : keypoints) {
     // Zero, NaN or out-of-range depth (and any other unusable keypoint) is
     // rejected by BackProject; a body usually has enough keypoints left.
-    absl::StatusOr<CameraPoint> point = BackProject(config, kp);
+    PixelMeasurement part = kp;
+    part.pixel_cov = kp.pixel_cov * rho_px;
+    absl::StatusOr<CameraPoint> point = BackProject(common_config, part);
     if (!point.ok()) {
       ++fix.keypoints_rejected;
       last_rejection = point.status();
       continue;
     }
-    xs.push_back(point->ground_R.mean.x());
-    ys.push_back(point->ground_R.mean.y());
-    cov_sum += point->ground_R.cov;
+    part.pixel_cov = kp.pixel_cov * (1.0 - rho_px);
+    absl::StatusOr<CameraPoint> independent = BackProject(independent_config, part);
+    if (!independent.ok()) {
+      ++fix.keypoints_rejected;
+      last_rejection = independent.status();
+      continue;
+    }
+    parts.push_back({point->ground_R.mean, point->ground_R.cov, independent->ground_R.cov});
   }
-  const int used = static_cast<int>(xs.size());
-  if (used < min_keypoints) {
+  auto too_few = [&](int used) {
     return absl::FailedPreconditionError(absl::StrCat(
         "person needs ", min_keypoints, " valid keypoints, got ", used, " (",
         fix.keypoints_rejected, " rejected",
         last_rejection.ok() ? "" : absl::StrCat(", last: ", last_rejection.message()), ")"));
-  }
-  // Per-axis median: one wrong depth moves it by at most one rank.
-  auto median = [](std::vector<double>& v) {
+  };
+  if (static_cast<int>(parts.size()) < min_keypoints) return too_few(static_cast<int>(parts.size()));
+
+  // Per-axis median (the paper's), robust to a wrong depth such as a foot
+  // "seen through" to the wall ...
+  auto median = [](std::vector<double> v) {
     const size_t mid = v.size() / 2;
     std::nth_element(v.begin(), v.begin() + mid, v.end());
     if (v.size() % 2 == 1) return v[mid];
@@ -309,10 +338,39 @@ absl::StatusOr<PersonFix> PersonFromKeypoints(const CameraConfig& config,
     const double lower = *std::max_element(v.begin(), v.begin() + mid);
     return 0.5 * (lower + upper);
   };
-  fix.ground_R.mean << median(xs), median(ys);
-  // Keypoint errors on one body are strongly correlated (shared depth bias,
-  // shared detector error), so averaging does not shrink the covariance.
-  fix.ground_R.cov = cov_sum / static_cast<double>(used);
+  std::vector<double> xs, ys;
+  for (const Part& part : parts) {
+    xs.push_back(part.p.x());
+    ys.push_back(part.p.y());
+  }
+  const Eigen::Vector2d med(median(xs), median(ys));
+  // ... then the mean of the keypoints that agree with it: within the body's
+  // extent plus three sigma of their own noise. Unlike the median of points
+  // spread over a body, the mean averages the independent errors.
+  Eigen::Vector2d sum = Eigen::Vector2d::Zero();
+  Eigen::Matrix2d common_sum = Eigen::Matrix2d::Zero();
+  Eigen::Matrix2d independent_sum = Eigen::Matrix2d::Zero();
+  int used = 0;
+  for (const Part& part : parts) {
+    const double sigma = std::sqrt((part.common_cov + part.independent_cov).trace());
+    if ((part.p - med).norm() > kBodyExtentM + 3.0 * sigma) {
+      ++fix.keypoints_rejected;
+      last_rejection = absl::OutOfRangeError(
+          absl::StrCat("keypoint ", (part.p - med).norm(), " m from the body's median"));
+      continue;
+    }
+    sum += part.p;
+    common_sum += part.common_cov;
+    independent_sum += part.independent_cov;
+    ++used;
+  }
+  if (used < min_keypoints) return too_few(used);
+  const double n = static_cast<double>(used);
+  fix.ground_R.mean = sum / n;
+  // The common error moves every keypoint, and so the mean, as much as any
+  // one of them: its (average) covariance stays whole. The independent
+  // errors average as 1/n.
+  fix.ground_R.cov = common_sum / n + independent_sum / (n * n);
   // The median of the visible keypoints is a proxy for the body's centre (the
   // point the tag and the tracker follow): the body's extent (shoulders
   // +/- 0.2 m, the face 0.1 m forward, whichever parts are in view) adds an

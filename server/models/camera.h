@@ -54,6 +54,15 @@ struct CameraConfig {
   // centre on the floor (body extent, partial views); added isotropically to
   // a person fix's covariance. 0 = keypoint measurement noise only.
   double person_sigma_m = 0.03;
+  // Correlation of the keypoint errors within one person in one frame, in
+  // [0, 1]: the share of each keypoint's pixel (sigma_c, sigma_r) and depth
+  // (sigma_z) variance that is common to all the person's keypoints. Stereo
+  // matching errors over one body are strongly correlated (the same
+  // disparity bias over a patch), detector errors less so. A person fix's
+  // covariance keeps the common part whole and shrinks the rest with the
+  // number of keypoints; the simulator draws its noise the same way.
+  double keypoint_pixel_correlation = 0.5;
+  double keypoint_depth_correlation = 0.8;
   double min_depth_m = 0.3;        // valid depth range
   double max_depth_m = 10.0;
   // Pose of C in R: p_R = X_RC * p_C.
@@ -111,13 +120,14 @@ absl::StatusOr<Eigen::Matrix3d> CameraJacobian(const Intrinsics& k, const Eigen:
 absl::StatusOr<CameraPoint> BackProject(const CameraConfig& config, const PixelMeasurement& m);
 
 // Person position from skeleton keypoints: keypoints with invalid depth (0,
-// NaN, outside the configured range) are ignored; the position is the
-// per-axis median of the valid keypoints' ground positions in R (robust to
-// outlier depths); the covariance is the mean of the valid keypoints'
-// covariances (errors between keypoints of one body are correlated, so it is
-// not divided by their number). Keypoints that BackProject rejects for any other
-// reason are ignored too. FAILED_PRECONDITION when fewer than `min_keypoints`
-// (>= 1) are valid.
+// NaN, outside the configured range) or that BackProject rejects for any other
+// reason are ignored; of the rest, those within the body's extent (0.5 m plus
+// three sigma) of the per-axis median are averaged (the median rejects outlier
+// depths, the mean averages independent noise). Covariance: the mean of the
+// keypoints' common-error covariances plus the sum of their independent-error
+// covariances over n^2 (CameraConfig::keypoint_*_correlation). Rejected
+// keypoints are counted. FAILED_PRECONDITION when fewer than `min_keypoints`
+// (>= 1) remain.
 struct PersonFix {
   Gaussian2 ground_R;
   int keypoints_used = 0;

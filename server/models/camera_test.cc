@@ -356,41 +356,98 @@ TEST(PersonFromKeypointsTest, MedianIsRobustToAnOutlierDepth) {
       Keypoint(400, 100, 3.02), Keypoint(410, 150, 2.98), Keypoint(390, 150, 3.05),
       Keypoint(405, 250, 3.00), Keypoint(395, 250, 2.97), Keypoint(402, 350, 3.01),
       Keypoint(398, 350, 8.50)};  // a foot seen through to the wall behind
-  auto person = PersonFromKeypoints(config, keypoints);
+  // Fully correlated errors: the covariance is the keypoints' mean one.
+  CameraConfig correlated = config;
+  correlated.keypoint_pixel_correlation = 1.0;
+  correlated.keypoint_depth_correlation = 1.0;
+  auto person = PersonFromKeypoints(correlated, keypoints);
   ASSERT_TRUE(person.ok()) << person.status();
-  EXPECT_EQ(person->keypoints_used, 7);
-  EXPECT_EQ(person->keypoints_rejected, 0);
-  // The median depth is the 4th of 7: 3.01 m; the outlier does not move it.
-  EXPECT_NEAR(person->ground_R.mean.x(), 3.01, 1e-12);
-  // Median of the lateral coordinates computed independently.
-  std::vector<double> ys;
+  EXPECT_EQ(person->keypoints_used, 6);
+  EXPECT_EQ(person->keypoints_rejected, 1);  // the foot, 5.5 m behind the median
+  // The mean of the six that agree with the median (3.01 m).
+  EXPECT_NEAR(person->ground_R.mean.x(), (3.02 + 2.98 + 3.05 + 3.00 + 2.97 + 3.01) / 6.0, 1e-12);
+  double y_sum = 0.0;
   Eigen::Matrix2d cov_sum = Eigen::Matrix2d::Zero();
-  for (const auto& kp : keypoints) {
-    auto p = BackProject(config, kp);
+  for (size_t i = 0; i + 1 < keypoints.size(); ++i) {
+    auto p = BackProject(config, keypoints[i]);
     ASSERT_TRUE(p.ok());
-    ys.push_back(p->ground_R.mean.y());
+    y_sum += p->ground_R.mean.y();
     cov_sum += p->ground_R.cov;
   }
-  std::sort(ys.begin(), ys.end());
-  EXPECT_NEAR(person->ground_R.mean.y(), ys[3], 1e-12);
-  // Mean, not mean / n: keypoint errors on one body are correlated.
+  EXPECT_NEAR(person->ground_R.mean.y(), y_sum / 6.0, 1e-12);
   const double body = config.person_sigma_m * config.person_sigma_m;
-  EXPECT_TRUE(person->ground_R.cov.isApprox(cov_sum / 7.0 + Eigen::Matrix2d::Identity() * body,
+  EXPECT_TRUE(person->ground_R.cov.isApprox(cov_sum / 6.0 + Eigen::Matrix2d::Identity() * body,
                                             1e-12));
+  // Independent errors: the mean one over n.
+  CameraConfig independent = config;
+  independent.keypoint_pixel_correlation = 0.0;
+  independent.keypoint_depth_correlation = 0.0;
+  person = PersonFromKeypoints(independent, keypoints);
+  ASSERT_TRUE(person.ok()) << person.status();
+  EXPECT_TRUE(person->ground_R.cov.isApprox(
+      cov_sum / 36.0 + Eigen::Matrix2d::Identity() * body, 1e-12));
+}
+
+// Monte Carlo: keypoints spread over a body, noise drawn with a common and an
+// independent share as the simulator does; the fix's covariance matches the
+// spread of its mean (without the body term), within 10 %.
+TEST(PersonFromKeypointsTest, CovarianceMatchesCorrelatedNoiseByMonteCarlo) {
+  CameraConfig config = CameraConfig::PaperDefault();
+  config.person_sigma_m = 0.0;
+  config.keypoint_pixel_correlation = 0.5;
+  config.keypoint_depth_correlation = 0.8;
+  const double z0 = 3.5;
+  const std::vector<Eigen::Vector2d> pixels = {
+      {560, 120}, {540, 160}, {580, 160}, {530, 220}, {590, 220}, {545, 300}, {575, 300},
+      {548, 380}, {572, 380}, {560, 110}, {555, 115}, {565, 115}};
+  std::mt19937 rng(7);
+  std::normal_distribution<double> n01;
+  const int kTrials = 20000;
+  Eigen::Vector2d mean = Eigen::Vector2d::Zero();
+  Eigen::Matrix2d second = Eigen::Matrix2d::Zero();
+  Eigen::Matrix2d predicted = Eigen::Matrix2d::Zero();
+  for (int t = 0; t < kTrials; ++t) {
+    const Eigen::Vector2d common_px(n01(rng), n01(rng));
+    const double common_z = n01(rng);
+    std::vector<PixelMeasurement> keypoints;
+    for (size_t k = 0; k < pixels.size(); ++k) {
+      const double z = z0 + 0.02 * static_cast<double>(k % 3);
+      const Eigen::Vector2d unit = std::sqrt(0.5) * common_px +
+                                   std::sqrt(0.5) * Eigen::Vector2d(n01(rng), n01(rng));
+      PixelMeasurement m;
+      m.pixel = pixels[k] + 3.0 * unit;
+      m.depth_m = z + DepthSigma(config, z) *
+                          (std::sqrt(0.8) * common_z + std::sqrt(0.2) * n01(rng));
+      m.pixel_cov = Eigen::Matrix2d::Identity() * 9.0;
+      keypoints.push_back(m);
+    }
+    auto person = PersonFromKeypoints(config, keypoints);
+    ASSERT_TRUE(person.ok()) << person.status();
+    mean += person->ground_R.mean;
+    second += person->ground_R.mean * person->ground_R.mean.transpose();
+    predicted += person->ground_R.cov;
+  }
+  mean /= kTrials;
+  const Eigen::Matrix2d empirical = second / kTrials - mean * mean.transpose();
+  predicted /= kTrials;
+  EXPECT_NEAR(empirical(0, 0), predicted(0, 0), 0.1 * predicted(0, 0));
+  EXPECT_NEAR(empirical(1, 1), predicted(1, 1), 0.1 * predicted(1, 1));
+  EXPECT_NEAR(empirical(0, 1), predicted(0, 1),
+              0.1 * std::sqrt(predicted(0, 0) * predicted(1, 1)));
 }
 
 TEST(PersonFromKeypointsTest, InvalidDepthsAreIgnoredAndEvenCountsAverage) {
   const CameraConfig config = CameraConfig::PaperDefault();
   const double nan = std::numeric_limits<double>::quiet_NaN();
-  std::vector<PixelMeasurement> keypoints = {Keypoint(424, 240, 2.0), Keypoint(424, 200, 0.0),
-                                             Keypoint(424, 240, 4.0), Keypoint(424, 150, nan),
-                                             Keypoint(424, 240, 3.0), Keypoint(424, 240, 12.0),
-                                             Keypoint(424, 240, 0.1), Keypoint(424, 240, 5.0)};
+  std::vector<PixelMeasurement> keypoints = {Keypoint(424, 240, 3.0), Keypoint(424, 200, 0.0),
+                                             Keypoint(424, 240, 3.2), Keypoint(424, 150, nan),
+                                             Keypoint(424, 240, 3.1), Keypoint(424, 240, 12.0),
+                                             Keypoint(424, 240, 0.1), Keypoint(424, 240, 3.5)};
   auto person = PersonFromKeypoints(config, keypoints);
   ASSERT_TRUE(person.ok()) << person.status();
   EXPECT_EQ(person->keypoints_used, 4);
   EXPECT_EQ(person->keypoints_rejected, 4);
-  EXPECT_NEAR(person->ground_R.mean.x(), 0.5 * (3.0 + 4.0), 1e-12);  // median of 2, 3, 4, 5
+  EXPECT_NEAR(person->ground_R.mean.x(), (3.0 + 3.1 + 3.2 + 3.5) / 4.0, 1e-12);
 }
 
 TEST(PersonFromKeypointsTest, TooFewValidKeypointsIsAnError) {

@@ -488,6 +488,13 @@ PersonDetections Simulator::MakeDetections(absl::Time t, int64_t k) {
     const Eigen::Vector2d to_cam(cy * to_cam_R.x() + sy * to_cam_R.y(),
                                  -sy * to_cam_R.x() + cy * to_cam_R.y());
     const auto points = SkeletonKeypoints(person.p_R, person.yaw_rad, options_.floor_z_R_m);
+    // Keypoint noise: a share common to the whole person in this frame (the
+    // same disparity bias over the body, a shift of the whole skeleton) and an
+    // independent share, as camera.keypoint_*_correlation says.
+    const double rho_px = camera_.keypoint_pixel_correlation;
+    const double rho_z = camera_.keypoint_depth_correlation;
+    const Eigen::Vector2d common_px(camera_rng_.Gaussian(), camera_rng_.Gaussian());
+    const double common_z = camera_rng_.Gaussian();
     PersonDetection detection;
     bool nose_seen = false;
     double score_sum = 0.0;
@@ -516,11 +523,15 @@ PersonDetections Simulator::MakeDetections(absl::Time t, int64_t k) {
       if (p_C.z() <= 0.0) continue;
       const absl::StatusOr<Eigen::Vector2d> pixel = models::ProjectToPixel(intr, p_C);
       if (!pixel.ok()) continue;
+      const Eigen::Vector2d unit_px =
+          std::sqrt(rho_px) * common_px +
+          std::sqrt(1.0 - rho_px) * Eigen::Vector2d(camera_rng_.Gaussian(), camera_rng_.Gaussian());
       const Eigen::Vector2d noisy =
-          *pixel + Eigen::Vector2d(camera_.sigma_col_px * camera_rng_.Gaussian(),
-                                   camera_.sigma_row_px * camera_rng_.Gaussian());
+          *pixel + Eigen::Vector2d(camera_.sigma_col_px, camera_.sigma_row_px).cwiseProduct(unit_px);
       const double z = p_C.z();
-      double depth = z + models::DepthSigma(camera_, z) * camera_rng_.Gaussian();
+      double depth = z + models::DepthSigma(camera_, z) *
+                             (std::sqrt(rho_z) * common_z +
+                              std::sqrt(1.0 - rho_z) * camera_rng_.Gaussian());
       if (camera_rng_.Bernoulli(options_.depth_outlier_probability)) {
         depth = camera_rng_.Bernoulli(0.5) ? 0.0 : z + camera_rng_.Uniform(0.5, 4.0);
       }
