@@ -19,6 +19,10 @@ find_package(Threads REQUIRED)
 find_package(yaml-cpp REQUIRED)
 find_package(Protobuf REQUIRED)
 find_package(gRPC CONFIG REQUIRED)
+# The embedded operator database (server/identity); target SQLite::SQLite3.
+find_package(SQLite3 REQUIRED)
+# Perception (server/perception) runs its networks with OpenCV DNN (Debian 12: 4.6).
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs dnn objdetect)
 if(TETHER_BUILD_BENCHMARKS)
   find_package(benchmark REQUIRED)
 endif()

@@ -30,7 +30,7 @@ camera:
 
 fusion:
   gate_probability: 0.99
-  max_pairing_gap_ms: 150
+  max_pairing_gap_ms: 20
 
 service:
   listen: 127.0.0.1:50051

@@ -555,6 +555,10 @@ void ReadCamera(Context& ctx, const YAML::Node& node, const std::string& path,
            {"min_depth_m", Number(ctx, &out->min_depth_m, Range::Positive())},
            {"max_depth_m", Number(ctx, &out->max_depth_m, Range::Positive())},
            {"person_sigma_m", Number(ctx, &out->person_sigma_m, Range::NonNegative())},
+           {"keypoint_pixel_correlation",
+            Number(ctx, &out->keypoint_pixel_correlation, Range::Closed(0.0, 1.0))},
+           {"keypoint_depth_correlation",
+            Number(ctx, &out->keypoint_depth_correlation, Range::Closed(0.0, 1.0))},
            {"pose", [&](const YAML::Node& n, const std::string& p) {
               ReadMap(ctx, n, p,
                       {{"x_m", Number(ctx, &pose.x_m)},
@@ -618,6 +622,74 @@ void ReadCamera(Context& ctx, const YAML::Node& node, const std::string& path,
                          out->min_depth_m, ")"));
   }
   if (ctx.Given(Join(path, "pose"))) out->X_RC = CameraPoseToX_RC(pose);
+}
+
+void ReadPerception(Context& ctx, const YAML::Node& node, const std::string& path,
+                    PerceptionConfig* out) {
+  FaceDetectorConfig& fd = out->face_detector;
+  PoseEstimatorConfig& pose = out->pose;
+  // The yunet input must tile into its stride-32 output grid.
+  auto multiple_of_32 = [&ctx](int* o) -> Handler {
+    return [&ctx, o](const YAML::Node& n, const std::string& p) {
+      int v = 0;
+      if (!ReadInteger(ctx, n, p, &v) || !CheckRange(ctx, n, p, v, Range::Closed(32, 4096))) return;
+      if (v % 32 != 0) {
+        ctx.Add(n.Mark(), p, absl::StrCat("must be a multiple of 32, got ", v));
+        return;
+      }
+      *o = v;
+    };
+  };
+  ReadMap(
+      ctx, node, path,
+      {{"models_dir", String(ctx, &out->models_dir, /*allow_empty=*/true)},
+       {"rate_hz", Number(ctx, &out->rate_hz, Range::Positive())},
+       {"depth_window_px", Integer(ctx, &out->depth_window_px, Range::Closed(1, 63))},
+       {"face_detector",
+        [&](const YAML::Node& n, const std::string& p) {
+          ReadMap(ctx, n, p,
+                  {{"kind", Enum(ctx, &fd.kind,
+                                 {{"yunet", FaceDetectorKind::kYuNet},
+                                  {"blazeface", FaceDetectorKind::kBlazeFace},
+                                  {"rfb320", FaceDetectorKind::kRfb320},
+                                  {"none", FaceDetectorKind::kNone}})},
+                   {"path", String(ctx, &fd.path, /*allow_empty=*/true)},
+                   {"landmark_path", String(ctx, &fd.landmark_path, /*allow_empty=*/true)},
+                   {"score_threshold", Number(ctx, &fd.score_threshold, Range::Open(0, 1))},
+                   {"nms_iou_threshold", Number(ctx, &fd.nms_iou_threshold, Range::Open(0, 1))},
+                   {"input_width", multiple_of_32(&fd.input_width)},
+                   {"input_height", multiple_of_32(&fd.input_height)}});
+        }},
+       {"face_embedder",
+        [&](const YAML::Node& n, const std::string& p) {
+          ReadMap(ctx, n, p,
+                  {{"kind", Enum(ctx, &out->face_embedder.kind,
+                                 {{"arcface", FaceEmbedderKind::kArcFace},
+                                  {"none", FaceEmbedderKind::kNone}})},
+                   {"path", String(ctx, &out->face_embedder.path, /*allow_empty=*/true)}});
+        }},
+       {"body_embedder",
+        [&](const YAML::Node& n, const std::string& p) {
+          ReadMap(ctx, n, p,
+                  {{"kind", Enum(ctx, &out->body_embedder.kind,
+                                 {{"osnet", BodyEmbedderKind::kOsnet},
+                                  {"histogram", BodyEmbedderKind::kHistogram},
+                                  {"none", BodyEmbedderKind::kNone}})},
+                   {"path", String(ctx, &out->body_embedder.path, /*allow_empty=*/true)}});
+        }},
+       {"pose", [&](const YAML::Node& n, const std::string& p) {
+          ReadMap(ctx, n, p,
+                  {{"kind", Enum(ctx, &pose.kind,
+                                 {{"openpose", PoseEstimatorKind::kOpenPose},
+                                  {"hog", PoseEstimatorKind::kHog},
+                                  {"none", PoseEstimatorKind::kNone}})},
+                   {"path", String(ctx, &pose.path, /*allow_empty=*/true)},
+                   {"heatmap_threshold", Number(ctx, &pose.heatmap_threshold, Range::Open(0, 1))},
+                   {"paf_threshold", Number(ctx, &pose.paf_threshold, Range::Closed(0, 1))},
+                   {"min_keypoints", Integer(ctx, &pose.min_keypoints, Range::Closed(1, 18))},
+                   {"hog_image_scale",
+                    Number(ctx, &pose.hog_image_scale, Range{0.0, 4.0, true, false})}});
+        }}});
 }
 
 // host:port, [v6]:port or unix:PATH.
@@ -742,6 +814,28 @@ void ReadRoot(Context& ctx, const YAML::Node& root, TetherConfig* out) {
                {"max_rate_hz_default", Number(ctx, &s.max_rate_hz_default, Range::NonNegative())},
                {"heartbeat_ms",
                 DurationIn(ctx, &s.heartbeat, absl::Milliseconds(1), Range::Positive())}});
+        }},
+       {"perception",
+        [&](const YAML::Node& n, const std::string& p) {
+          ReadPerception(ctx, n, p, &out->perception);
+        }},
+       {"identity",
+        [&](const YAML::Node& n, const std::string& p) {
+          IdentityConfig& c = out->identity;
+          ReadMap(ctx, n, p,
+                  {{"face_threshold", Number(ctx, &c.face_threshold, Range::Closed(-1, 1))},
+                   {"face_slope", Number(ctx, &c.face_slope, Range::Positive())},
+                   {"body_threshold", Number(ctx, &c.body_threshold, Range::Closed(-1, 1))},
+                   {"body_slope", Number(ctx, &c.body_slope, Range::Positive())},
+                   {"uwb_log_odds", Number(ctx, &c.uwb_log_odds, Range::NonNegative())},
+                   {"memory_s", Number(ctx, &c.memory_s, Range::Positive())},
+                   {"accept_score", Number(ctx, &c.accept_score, Range::Open(0, 1))},
+                   {"release_score", Number(ctx, &c.release_score, Range::Open(0, 1))}});
+          if (c.release_score > c.accept_score) {
+            ctx.Add(n.Mark(), p + ".release_score",
+                    absl::StrCat("must be <= accept_score (", c.accept_score, "), got ",
+                                 c.release_score));
+          }
         }},
        {"database", String(ctx, &out->database, /*allow_empty=*/true)}});
 

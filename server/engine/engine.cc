@@ -99,6 +99,11 @@ void Engine::SetTarget(const std::string& operator_name,
       TargetChange{operator_name, std::move(face_templates), std::move(body_templates)});
 }
 
+void Engine::SetGallery(identity::Gallery gallery) {
+  absl::MutexLock lock(&mu_);
+  pending_gallery_ = std::move(gallery);
+}
+
 void Engine::PushOdometry(const Odometry& odometry) {
   absl::MutexLock lock(&mu_);
   inbox_.push_back(Measurement(odometry));
@@ -175,7 +180,8 @@ void Engine::Dispatch(const std::variant<Measurement, TargetChange>& input, absl
     ++uwb_counters_.measurements;
     uwb_counters_.last_capture_time = CaptureTime(m);
   }
-  if (std::holds_alternative<PersonDetections>(m)) {
+  if (const auto* d = std::get_if<PersonDetections>(&m)) {
+    for (EngineObserver* o : observers_) o->OnDetections(*d);
     camera_times_.push_back(CaptureTime(m));
     ++camera_counters_.measurements;
     camera_counters_.last_capture_time = CaptureTime(m);
@@ -258,10 +264,13 @@ void Engine::Run() {
     source_now_ = until;
 
     // Inputs pushed by clients (odometry, target changes) join at engine time.
+    std::optional<identity::Gallery> gallery;
     {
       absl::MutexLock lock(&mu_);
       inbox.swap(inbox_);
+      gallery.swap(pending_gallery_);
     }
+    if (gallery && tracker_) tracker_->SetGallery(std::move(*gallery));
     for (auto& input : inbox) {
       if (auto* m = std::get_if<Measurement>(&input)) {
         queue_.Push(std::move(*m));

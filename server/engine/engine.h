@@ -25,6 +25,7 @@
 #include "server/engine/ordered_queue.h"
 #include "server/engine/pipeline.h"
 #include "server/engine/source.h"
+#include "server/identity/identity_scorer.h"
 #include "server/recording/recording.h"
 #include "server/tracking/tracker.h"
 
@@ -39,6 +40,8 @@ class EngineObserver {
   virtual void OnTrackChanges(const std::vector<TrackEstimate>& changes) = 0;
   // Called about every 10 ms of engine time (heartbeats, rate limits).
   virtual void OnTick(absl::Time now) {}
+  // Every camera frame's detections, as dispatched (enrollment watches them).
+  virtual void OnDetections(const PersonDetections& detections) {}
 };
 
 struct SensorStatusSnapshot {
@@ -95,6 +98,9 @@ class Engine {
                  std::vector<std::vector<float>> face_templates = {},
                  std::vector<std::vector<float>> body_templates = {});
   void PushOdometry(const Odometry& odometry);
+  // Every enrolled operator's templates, for the tracks' identities. Applied
+  // on the engine thread before the next measurement.
+  void SetGallery(identity::Gallery gallery);
 
   std::string target() const;
   std::optional<TargetEstimate> last_target() const;
@@ -134,6 +140,7 @@ class Engine {
   mutable absl::Mutex mu_;
   std::vector<std::variant<Measurement, TargetChange>> inbox_ ABSL_GUARDED_BY(mu_);
   std::string target_ ABSL_GUARDED_BY(mu_);
+  std::optional<identity::Gallery> pending_gallery_ ABSL_GUARDED_BY(mu_);
   std::optional<TargetEstimate> last_target_ ABSL_GUARDED_BY(mu_);
   std::vector<TrackEstimate> tracks_ ABSL_GUARDED_BY(mu_);
   EngineStatus status_ ABSL_GUARDED_BY(mu_);

@@ -69,6 +69,20 @@ std::vector<OperatorRecord> InMemoryOperatorStore::List(const std::string& after
   return out;
 }
 
+absl::Status InMemoryOperatorStore::AddTemplates(
+    const std::string& id, const std::vector<std::vector<float>>& face_templates,
+    const std::vector<std::vector<float>>& body_templates, const std::vector<std::string>& images) {
+  absl::MutexLock lock(&mu_);
+  for (auto& r : records_) {
+    if (r.id != id) continue;
+    r.face_templates.insert(r.face_templates.end(), face_templates.begin(), face_templates.end());
+    r.body_templates.insert(r.body_templates.end(), body_templates.begin(), body_templates.end());
+    r.images.insert(r.images.end(), images.begin(), images.end());
+    return absl::OkStatus();
+  }
+  return absl::NotFoundError(absl::StrCat("operator \"", id, "\" not found"));
+}
+
 absl::Status InMemoryOperatorStore::Delete(const std::string& id) {
   absl::MutexLock lock(&mu_);
   auto it = std::find_if(records_.begin(), records_.end(),

@@ -22,6 +22,9 @@ struct OperatorRecord {
   // Biometric templates: L2-normalised embeddings only, never images.
   std::vector<std::vector<float>> face_templates;
   std::vector<std::vector<float>> body_templates;
+  // Encoded enrollment images (JPEG/PNG bytes); empty unless the config's
+  // database.store_images is true.
+  std::vector<std::string> images;
 };
 
 class OperatorStoreInterface {
@@ -33,6 +36,12 @@ class OperatorStoreInterface {
   virtual absl::StatusOr<OperatorRecord> Get(const std::string& id) const = 0;
   // Ids in ascending order, strictly after `after` (""= from the start), at most `limit`.
   virtual std::vector<OperatorRecord> List(const std::string& after, int limit) const = 0;
+  // Appends templates (and images) to an existing operator, atomically: all or
+  // nothing. NOT_FOUND when absent.
+  virtual absl::Status AddTemplates(const std::string& id,
+                                    const std::vector<std::vector<float>>& face_templates,
+                                    const std::vector<std::vector<float>>& body_templates,
+                                    const std::vector<std::string>& images) = 0;
   // Erases the operator and every template. NOT_FOUND when absent.
   virtual absl::Status Delete(const std::string& id) = 0;
 };
@@ -42,6 +51,10 @@ class InMemoryOperatorStore final : public OperatorStoreInterface {
   absl::Status Create(const OperatorRecord& record) override;
   absl::StatusOr<OperatorRecord> Get(const std::string& id) const override;
   std::vector<OperatorRecord> List(const std::string& after, int limit) const override;
+  absl::Status AddTemplates(const std::string& id,
+                            const std::vector<std::vector<float>>& face_templates,
+                            const std::vector<std::vector<float>>& body_templates,
+                            const std::vector<std::string>& images) override;
   absl::Status Delete(const std::string& id) override;
 
  private:

@@ -20,10 +20,10 @@ TEST(OperatorIdTest, ValidatesAndNamesTheField) {
 
 TEST(InMemoryOperatorStoreTest, CreateGetListDelete) {
   InMemoryOperatorStore store;
-  ASSERT_TRUE(store.Create({"carol", "Carol", absl::UnixEpoch(), {}, {}}).ok());
-  ASSERT_TRUE(store.Create({"alice", "Alice", absl::UnixEpoch(), {}, {}}).ok());
-  ASSERT_TRUE(store.Create({"bob", "Bob", absl::UnixEpoch(), {}, {}}).ok());
-  EXPECT_EQ(store.Create({"bob", "Bob 2", absl::UnixEpoch(), {}, {}}).code(),
+  ASSERT_TRUE(store.Create({"carol", "Carol", absl::UnixEpoch(), {}, {}, {}}).ok());
+  ASSERT_TRUE(store.Create({"alice", "Alice", absl::UnixEpoch(), {}, {}, {}}).ok());
+  ASSERT_TRUE(store.Create({"bob", "Bob", absl::UnixEpoch(), {}, {}, {}}).ok());
+  EXPECT_EQ(store.Create({"bob", "Bob 2", absl::UnixEpoch(), {}, {}, {}}).code(),
             absl::StatusCode::kAlreadyExists);
   EXPECT_EQ(store.Get("bob")->display_name, "Bob");
   auto page = store.List("", 2);

@@ -28,6 +28,7 @@
 #include "server/config/config.h"
 #include "server/engine/engine.h"
 #include "server/identity/operator_store.h"
+#include "server/identity/sqlite_operator_store.h"
 #include "server/service/tracker_service.h"
 #include "server/sim/simulator.h"
 
@@ -119,12 +120,25 @@ int Main(int argc, char** argv) {
   auto engine = Engine::Create(config, std::move(source), options);
   if (!engine.ok()) return Fail(std::string(engine.status().message()));
 
-  identity::InMemoryOperatorStore operators;
+  // The operator store: the SQLite file named by `database`, else in memory.
+  std::unique_ptr<identity::OperatorStoreInterface> operator_store;
+  if (config.database.empty()) {
+    operator_store = std::make_unique<identity::InMemoryOperatorStore>();
+  } else {
+    auto opened = identity::SqliteOperatorStore::Open(config.database);
+    if (!opened.ok()) return Fail(absl::StrCat("database: ", opened.status().message()));
+    if ((*opened)->permissions_tightened()) {
+      std::cerr << "tetherd: database: " << config.database
+                << " was readable by others; its mode is now 0600\n";
+    }
+    operator_store = std::move(*opened);
+  }
+  identity::OperatorStoreInterface& operators = *operator_store;
   if (simulated && sim_operator) {
     // The simulated operator is enrolled (with the scene's identity
     // templates) and followed from the start, so a subscriber sees poses at once.
     identity::OperatorRecord record{kSimOperatorId, "Simulated operator", absl::Now(),
-                                    sim_operator->face_templates, sim_operator->body_templates};
+                                    sim_operator->face_templates, sim_operator->body_templates, {}};
     operators.Create(record).IgnoreError();
     (*engine)->SetTarget(identity::OperatorName(kSimOperatorId), record.face_templates,
                          record.body_templates);

@@ -369,7 +369,7 @@ grpc::ServerUnaryReactor* TrackerService::CreateOperator(grpc::CallbackServerCon
     return Reply(ctx, Invalid(absl::StrCat("operator.display_name: must be 1-128 characters, got ",
                                            characters)));
   }
-  identity::OperatorRecord record{req->operator_id(), display, absl::Now(), {}, {}};
+  identity::OperatorRecord record{req->operator_id(), display, absl::Now(), {}, {}, {}};
   s = operators_->Create(record);
   if (!s.ok()) return Reply(ctx, ToGrpc(s));
   ToProto(record, resp);

@@ -309,6 +309,12 @@ void Tracker::ApplyCamera(const PersonDetections& d, std::vector<TrackEstimate>*
     if (!det.source->face_embedding.empty() && !face_templates_.empty()) {
       track.face_score = OperatorSimilarity(det.source->face_embedding, face_templates_);
     }
+    // The tag agrees with this track: evidence that it is the target.
+    const bool tag_agrees = ids[i] == state_.operator_track && !target_.empty() &&
+                            track.last_uwb && t - *track.last_uwb <= config_.tracking.uwb_fresh;
+    track.identity.Observe(config_.identity, gallery_, t,
+                           {det.source->face_embedding, det.source->body_embedding},
+                           tag_agrees ? target_ : std::string());
     if (ids[i] == state_.operator_track) {
       SourceFix s;
       s.sensor = SourceFix::Sensor::kCamera;
@@ -640,14 +646,22 @@ TrackEstimate Tracker::ToEstimate(const Track& track, const RobotPose& pose) con
   e.position.cov = R_RO * track.filter.position_cov() * R_RO.transpose();
   e.velocity = R_RO * track.filter.velocity();
   if (track.id == state_.operator_track && !target_.empty()) {
+    // The operator's tag is on this track.
     e.operator_name = target_;
     e.has_uwb = track.last_uwb.has_value();
     e.identity_confidence = 1.0;
-  } else if (!target_.empty() && std::max(track.face_score, track.body_score) >=
-                                     std::min(config_.tracking.face_match_threshold,
-                                              config_.tracking.body_match_threshold)) {
+  } else if (!track.identity.operator_name().empty()) {
+    e.operator_name = track.identity.operator_name();
+    e.identity_confidence = track.identity.score();
+  } else if (gallery_.empty() && !target_.empty() &&
+             std::max(track.face_score, track.body_score) >=
+                 std::min(config_.tracking.face_match_threshold,
+                          config_.tracking.body_match_threshold)) {
+    // No gallery (only the target's templates): the target's match.
     e.operator_name = target_;
     e.identity_confidence = std::max(track.face_score, track.body_score);
+  } else {
+    e.identity_confidence = track.identity.score();
   }
   return e;
 }

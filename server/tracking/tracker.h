@@ -25,6 +25,7 @@
 
 #include "absl/time/time.h"
 #include "server/config/config.h"
+#include "server/identity/identity_scorer.h"
 #include "server/measurements/estimates.h"
 #include "server/measurements/measurements.h"
 #include "server/tracking/cv_filter.h"
@@ -70,6 +71,9 @@ class Tracker {
   void SetTarget(const std::string& operator_name, std::vector<std::vector<float>> face_templates,
                  std::vector<std::vector<float>> body_templates);
   const std::string& target() const { return target_; }
+  // Every enrolled operator's templates: each track's identity (name and
+  // confidence in Tracks()) is scored against them (identity/identity_scorer.h).
+  void SetGallery(identity::Gallery gallery) { gallery_ = std::move(gallery); }
 
   TrackerOutput Process(const Measurement& m);
 
@@ -89,6 +93,7 @@ class Tracker {
     std::vector<float> appearance;  // running mean of body embeddings (normalised)
     double face_score = -1.0;       // best recent face cosine to the operator's templates
     double body_score = -1.0;       // running body cosine to the operator's templates
+    identity::TrackIdentity identity;  // against every enrolled operator
     // The newest sensor fixes behind the track, for display (robot frame).
     std::optional<SourceFix> uwb_fix, camera_fix;
   };
@@ -134,6 +139,7 @@ class Tracker {
   config::TetherConfig config_;
   std::string target_;
   std::vector<std::vector<float>> face_templates_, body_templates_;
+  identity::Gallery gallery_;
   double gate1_, gate2_;  // chi-square gates for 1 and 2 degrees of freedom
   State state_;
   std::deque<HistoryEntry> history_;
