@@ -493,8 +493,8 @@ Targets ScoreTargets(const ScenarioResult& r) {
   for (int v = 0; v < 2; ++v) {
     const TrackerResult& tr = r.trackers[v];
     t.tracker_vs_fusion_ratio[v] = kNaN;
-    if (tr.at_paired.n > 0 && pf.fused.n > 0 && pf.fused.total_m > 0.0) {
-      t.tracker_vs_fusion_ratio[v] = tr.at_paired.total_m / pf.fused.total_m;
+    if (tr.at_paired_revised.n > 0 && pf.fused.n > 0 && pf.fused.total_m > 0.0) {
+      t.tracker_vs_fusion_ratio[v] = tr.at_paired_revised.total_m / pf.fused.total_m;
       t.tracker_vs_fusion[v] = t.tracker_vs_fusion_ratio[v] <= kTrackerVsFusionRatio;
     }
     const Consistency& c = tr.estimator.consistency;
@@ -552,6 +552,7 @@ absl::StatusOr<ScenarioResult> RunScenario(const config::TetherConfig& base,
   std::vector<VisibilitySample> visibility;
   std::vector<Output> pipeline_outputs;
   std::array<std::vector<Output>, 2> tracker_outputs;
+  std::array<std::vector<Output>, 2> tracker_revised;  // fixed-lag revisions
 
   auto run_pipeline = [&](std::vector<Measurement>* ready, absl::Time now) {
     for (const Measurement& m : *ready) {
@@ -598,6 +599,9 @@ absl::StatusOr<ScenarioResult> RunScenario(const config::TetherConfig& base,
       // The trackers, in arrival order.
       for (int v = 0; v < 2; ++v) {
         tracking::TrackerOutput out = trackers[v]->Process(m);
+        for (TargetEstimate& e : out.revised) {
+          tracker_revised[v].push_back({event.available_time, std::move(e)});
+        }
         if (out.target)
           tracker_outputs[v].push_back({event.available_time, std::move(*out.target)});
       }
@@ -627,6 +631,19 @@ absl::StatusOr<ScenarioResult> RunScenario(const config::TetherConfig& base,
     tr.variant = kVariantNames[v];
     tr.estimator = ScoreEstimator(*sim, tracker_outputs[v], visibility);
     ScoreAtPaired(*sim, tracker_outputs[v], paired, &tr);
+    {
+      // Revisions come after the live outputs of the same instant, so the
+      // "last published" pick takes them.
+      std::vector<Output> with_revisions = tracker_outputs[v];
+      for (const Output& o : tracker_revised[v]) with_revisions.push_back(o);
+      std::stable_sort(with_revisions.begin(), with_revisions.end(),
+                       [](const Output& a, const Output& b) {
+                         return a.available_time < b.available_time;
+                       });
+      TrackerResult revised;
+      ScoreAtPaired(*sim, with_revisions, paired, &revised);
+      tr.at_paired_revised = revised.at_paired;
+    }
     const tracking::TrackerCounters& counters = trackers[v]->counters();
     tr.late = counters.late;
     tr.too_late = counters.too_late;
@@ -747,6 +764,8 @@ std::string ScenarioJson(const ScenarioResult& r) {
     WriteEstimator(w, tr.estimator);
     w.Key("at_paired");
     WriteRmse(w, tr.at_paired);
+    w.Key("at_paired_revised");
+    WriteRmse(w, tr.at_paired_revised);
     w.Key("paired_unmatched").Int(tr.paired_unmatched);
     w.Key("late").Int(static_cast<int64_t>(tr.late));
     w.Key("too_late").Int(static_cast<int64_t>(tr.too_late));
@@ -873,10 +892,10 @@ std::string MarkdownReport(const std::vector<ScenarioResult>& results, const std
   // ---- Trackers.
   absl::StrAppend(&md, "\n## The tracker, both UWB update variants\n\n");
   absl::StrAppend(&md,
-                  "| Scenario | UWB update | RMSE, all outputs | n | RMSE at the pairs | "
-                  "tracker / fused | NEES (2) | 95 % coverage | switches / clear (outputs on a "
+                  "| Scenario | UWB update | RMSE, all outputs | n | RMSE at the pairs, live | "
+                  "RMSE at the pairs, revised | tracker (revised) / fused | NEES (2) | 95 % coverage | switches / clear (outputs on a "
                   "bystander) | returns: reacquired, mean / max |\n");
-  absl::StrAppend(&md, "|---|---|---|---|---|---|---|---|---|---|\n");
+  absl::StrAppend(&md, "|---|---|---|---|---|---|---|---|---|---|---|\n");
   for (const ScenarioResult& r : results) {
     for (int v = 0; v < 2; ++v) {
       const TrackerResult& tr = r.trackers[v];
@@ -886,7 +905,7 @@ std::string MarkdownReport(const std::vector<ScenarioResult>& results, const std
         absl::StrAppend(&at_paired, " (", tr.paired_unmatched, " unmatched)");
       }
       absl::StrAppend(&md, "| `", r.scenario, "` | ", tr.variant, " | ", RmseCell(e.all), " | ",
-                      e.all.n, " | ", at_paired, " | ",
+                      e.all.n, " | ", at_paired, " | ", RmseCell(tr.at_paired_revised), " | ",
                       Fixed(r.targets.tracker_vs_fusion_ratio[v], 2), " | ",
                       Fixed(e.consistency.mean_nees, 2), " | ", Fixed(e.consistency.coverage95, 3),
                       " | ", SwitchCell(e.identity), " | ", ReacqCell(e.reacquisition), " |\n");
@@ -1051,12 +1070,15 @@ RMSE per axis is `sqrt(mean(e_x^2))`, `sqrt(mean(e_y^2))`; the total is
 - **Tracker, all outputs**: every published estimate with a position,
   including re-published ones after a late camera frame re-ran the history.
 - **Tracker at the pairs**: for each per-frame paired instant, the tracker
-  output nearest in measurement time, within 10 ms; of several outputs at that
-  time, the last published (revised with the late camera frame, which the
-  per-frame pipeline also waits for). An instant with no tracker output within
-  10 ms, or one without a position, is counted as unmatched. "tracker / fused"
-  is the tracker's total RMSE there over the per-frame fused total RMSE; the
-  target is <= 0.7.
+  output nearest in measurement time, within 10 ms. "Live" takes what was
+  published then, before the camera frames still in flight (100 ms perception
+  latency) arrived. "Revised" takes the tracker's revision of that instant
+  after the late frames re-ran its history (`TrackerOutput::revised`): the
+  filter estimate with every measurement captured up to that instant, the
+  information the per-frame pipeline waits for in its reorder window. An
+  instant with no tracker output within 10 ms, or one without a position, is
+  counted as unmatched. "tracker (revised) / fused" is the revised total RMSE
+  over the per-frame fused total RMSE; the target is <= 0.7.
 - **NEES** `e^T P^-1 e`, with P the estimate's 2x2 position covariance, over the
   same outputs as "all outputs" (a covariance that is not positive definite is
   not scored). For a consistent estimator it is chi-square with 2 degrees of

@@ -236,6 +236,11 @@ struct TrackerResult {
   // published, i.e. the one revised with the late camera frame).
   Rmse at_paired;
   int64_t paired_unmatched = 0;  // paired instants with no tracker output within 10 ms
+  // The same with the tracker's revisions (TrackerOutput::revised): its
+  // estimate at the instant once every measurement captured by then has
+  // arrived, as the per-frame pipeline's reorder window waits for the camera.
+  // The tracker / fused target compares this one, like with like.
+  Rmse at_paired_revised;
   uint64_t late = 0;             // counters(): fused by re-running history
   uint64_t too_late = 0;
   uint64_t operator_switches = 0;  // the tracker's own count of operator-track changes

@@ -42,6 +42,11 @@ absl::StatusOr<UpdateResult> CvFilter::Update(const Eigen::VectorXd& innovation,
   UpdateResult result;
   result.dof = static_cast<int>(innovation.size());
   result.nis = innovation.dot(llt.solve(innovation));
+  const Eigen::MatrixXd L = llt.matrixL();
+  const double log_det = 2.0 * L.diagonal().array().log().sum();
+  constexpr double kLog2Pi = 1.8378770664093453;
+  result.log_likelihood =
+      -0.5 * (result.nis + log_det + static_cast<double>(result.dof) * kLog2Pi);
   if (!(result.nis <= gate)) return result;  // gated (also catches NaN)
   // K = P H^T S^-1, from S K^T = H P (S symmetric).
   const Eigen::MatrixXd K = llt.solve(H * P_).transpose();
@@ -51,6 +56,13 @@ absl::StatusOr<UpdateResult> CvFilter::Update(const Eigen::VectorXd& innovation,
   P_ = 0.5 * (P_ + P_.transpose());
   result.applied = true;
   return result;
+}
+
+CvFilter CvFilter::FromState(const Vector4& x, const Matrix4& P) {
+  CvFilter f;
+  f.x_ = x;
+  f.P_ = 0.5 * (P + P.transpose());
+  return f;
 }
 
 absl::StatusOr<UpdateResult> CvFilter::UpdatePosition(const Eigen::Vector2d& z,

@@ -26,6 +26,9 @@ using Matrix4 = Eigen::Matrix<double, 4, 4>;
 struct UpdateResult {
   double nis = 0.0;  // normalised innovation squared, chi-square with `dof` if consistent
   int dof = 0;
+  // log N(innovation; 0, S): the measurement's likelihood under this filter
+  // (an interacting-multiple-model mix weighs its modes by it).
+  double log_likelihood = 0.0;
   bool applied = false;  // false when gated out
 };
 
@@ -33,6 +36,8 @@ class CvFilter {
  public:
   CvFilter() = default;
   CvFilter(const Eigen::Vector2d& p, const Eigen::Matrix2d& cov_p, double velocity_sigma_mps);
+  // A filter with this state and covariance (P symmetric PSD).
+  static CvFilter FromState(const Vector4& x, const Matrix4& P);
 
   // Propagates by dt >= 0 seconds.
   void Predict(double dt_s, double accel_psd);

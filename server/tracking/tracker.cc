@@ -149,10 +149,15 @@ TrackerOutput Tracker::Process(const Measurement& m) {
       // The revised estimate goes out with the next UWB cycle; a re-run
       // publishes itself only when the camera is all there is.
       const bool last = j + 1 == history_.size();
-      TrackerOutput step = Apply(history_[j].m, last && !UwbFresh(history_[j].capture));
+      TrackerOutput step = Apply(history_[j].m, last && !UwbFresh(history_[j].capture),
+                                 /*revise=*/!last);
       if (j != k) state_.counters = keep;  // re-runs do not count twice
       for (auto& c : step.track_changes) changes.push_back(std::move(c));
-      if (last) out.target = std::move(step.target);
+      if (last) {
+        out.target = std::move(step.target);
+      } else if (step.target) {
+        out.revised.push_back(std::move(*step.target));
+      }
     }
     // Report each changed track once, in its final state.
     std::map<uint64_t, TrackEstimate> last_change;
@@ -176,17 +181,23 @@ bool Tracker::UwbFresh(absl::Time t) const {
 void Tracker::PredictAll(absl::Time t) {
   for (auto& [id, track] : state_.tracks) {
     if (t > track.time) {
-      track.filter.Predict(absl::ToDoubleSeconds(t - track.time), config_.tracking.accel_psd);
+      track.filter.Predict(absl::ToDoubleSeconds(t - track.time));
       track.time = t;
     }
   }
+}
+
+static std::vector<MotionMode> MotionModes(const config::TrackingConfig& c) {
+  if (c.motion_model == config::MotionModel::kCv) return {{c.accel_psd, 0.0}};
+  return {{c.imm_steady_accel_psd, c.imm_steady_sojourn_s},
+          {c.imm_manoeuvre_accel_psd, c.imm_manoeuvre_sojourn_s}};
 }
 
 Tracker::Track& Tracker::NewTrack(absl::Time t, const Eigen::Vector2d& p_O,
                                   const Eigen::Matrix2d& cov_O) {
   Track track;
   track.id = state_.next_id++;
-  track.filter = CvFilter(p_O, cov_O, kInitialVelocitySigma);
+  track.filter = ImmFilter(MotionModes(config_.tracking), p_O, cov_O, kInitialVelocitySigma);
   track.time = t;
   track.hits = 1;
   return state_.tracks.emplace(track.id, std::move(track)).first->second;
@@ -209,7 +220,7 @@ void Tracker::SetOperatorTrack(uint64_t id, const std::string& reason) {
   state_.pending_reason = reason;
 }
 
-TrackerOutput Tracker::Apply(const Measurement& m, bool emit) {
+TrackerOutput Tracker::Apply(const Measurement& m, bool emit, bool revise) {
   TrackerOutput out;
   const absl::Time t = CaptureTime(m);
   state_.newest = t;
@@ -227,7 +238,11 @@ TrackerOutput Tracker::Apply(const Measurement& m, bool emit) {
   // when no UWB is fresh, so the rate stays the UWB's while both work.
   const bool publish =
       std::holds_alternative<UwbRanging>(m) || (!target_.empty() && !UwbFresh(t));
-  if (emit && publish) out.target = MakeTarget(t);
+  if (emit && publish) {
+    out.target = MakeTarget(t);
+  } else if (revise && publish) {
+    out.target = MakeTarget(t, /*revision=*/true);
+  }
   return out;
 }
 
@@ -666,16 +681,18 @@ TrackEstimate Tracker::ToEstimate(const Track& track, const RobotPose& pose) con
   return e;
 }
 
-TargetEstimate Tracker::MakeTarget(absl::Time t) {
+TargetEstimate Tracker::MakeTarget(absl::Time t, bool revision) {
   TargetEstimate e;
-  e.sequence = ++sequence_;
   e.measurement_time = t;
   e.state = state_.follower;
   e.operator_name = target_;
   e.state_reason = state_.follower_reason;
-  e.state_changed = !emitted_any_ || emitted_ != state_.follower;
-  emitted_any_ = true;
-  emitted_ = state_.follower;
+  if (!revision) {
+    e.sequence = ++sequence_;
+    e.state_changed = !emitted_any_ || emitted_ != state_.follower;
+    emitted_any_ = true;
+    emitted_ = state_.follower;
+  }
   auto op = state_.tracks.find(state_.operator_track);
   if (op != state_.tracks.end()) {
     const Track& track = op->second;

@@ -26,6 +26,7 @@
 #include "absl/time/time.h"
 #include "server/config/config.h"
 #include "server/identity/identity_scorer.h"
+#include "server/tracking/imm_filter.h"
 #include "server/measurements/estimates.h"
 #include "server/measurements/measurements.h"
 #include "server/tracking/cv_filter.h"
@@ -56,6 +57,12 @@ struct TrackerCounters {
 struct TrackerOutput {
   std::optional<TargetEstimate> target;
   std::vector<TrackEstimate> track_changes;
+  // When a late measurement re-ran the history: the estimates of the UWB
+  // cycles after it, recomputed with it (oldest first; sequence 0). Not for
+  // live subscribers (they want the newest estimate, which `target` is), but
+  // for evaluation: the filter's estimate at t with every measurement
+  // captured up to t, as the per-frame pipeline's reorder window also waits.
+  std::vector<TargetEstimate> revised;
 };
 
 class Tracker {
@@ -84,7 +91,7 @@ class Tracker {
  private:
   struct Track {
     uint64_t id = 0;
-    CvFilter filter;
+    ImmFilter filter;  // one mode for motion_model cv
     absl::Time time;  // the filter's time
     TrackEstimate::Status status = TrackEstimate::Status::kTentative;
     int hits = 0;
@@ -120,7 +127,9 @@ class Tracker {
   };
 
   // Applies one measurement to state_ at its capture time.
-  TrackerOutput Apply(const Measurement& m, bool emit);
+  // emit: publish a target estimate; revise: make one for `revised` (no
+  // sequence number, no state-change bookkeeping).
+  TrackerOutput Apply(const Measurement& m, bool emit, bool revise = false);
   void ApplyCamera(const PersonDetections& d, std::vector<TrackEstimate>* changes);
   void ApplyUwb(const UwbRanging& r, std::vector<TrackEstimate>* changes);
   void PredictAll(absl::Time t);
@@ -128,7 +137,7 @@ class Tracker {
   bool UwbFresh(absl::Time t) const;
   void Lifecycle(absl::Time t, std::vector<TrackEstimate>* changes);
   void UpdateFollower(absl::Time t);
-  TargetEstimate MakeTarget(absl::Time t);
+  TargetEstimate MakeTarget(absl::Time t, bool revision = false);
   TrackEstimate ToEstimate(const Track& track, const RobotPose& pose) const;
   RobotPose PoseAt(absl::Time t) const;
   double OperatorSimilarity(const std::vector<float>& e,

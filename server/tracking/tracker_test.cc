@@ -1,6 +1,7 @@
 #include "server/tracking/tracker.h"
 
 #include <algorithm>
+#include <map>
 #include <cmath>
 
 #include "Eigen/Eigenvalues"
@@ -104,6 +105,51 @@ TEST(TrackerTest, LateFramesReRunToTheSameStateAsInOrderProcessing) {
     EXPECT_EQ(a[i].position.mean, b[i].position.mean);  // bit for bit
     EXPECT_EQ(a[i].position.cov, b[i].position.cov);
   }
+}
+
+// The revisions a late frame produces are the in-order tracker's estimates at
+// those instants: same position bit for bit, no sequence number.
+TEST(TrackerTest, RevisionsEqualTheInOrderEstimates) {
+  auto c = ScenarioConfig("straight_walk", 10);
+  SimRun run = Simulate(c);
+  std::vector<Measurement> by_capture;
+  for (const auto& e : run.events) {
+    if (auto m = AsMeasurement(e)) by_capture.push_back(*m);
+  }
+  std::stable_sort(by_capture.begin(), by_capture.end(),
+                   [](const Measurement& a, const Measurement& b) {
+                     return CaptureTime(a) < CaptureTime(b);
+                   });
+  Tracker in_order(c);
+  SetSimTarget(&in_order, *run.sim);
+  std::map<absl::Time, TargetEstimate> oracle;
+  for (const auto& m : by_capture) {
+    auto o = in_order.Process(m);
+    if (o.target && std::holds_alternative<UwbRanging>(m)) oracle[o.target->measurement_time] = *o.target;
+  }
+  Tracker late(c);
+  SetSimTarget(&late, *run.sim);
+  std::map<absl::Time, TargetEstimate> revised;
+  for (const auto& e : run.events) {
+    auto m = AsMeasurement(e);
+    if (!m) continue;
+    auto o = late.Process(*m);
+    for (const TargetEstimate& r : o.revised) {
+      EXPECT_EQ(r.sequence, 0u);
+      revised[r.measurement_time] = r;  // the newest revision of each instant
+    }
+  }
+  ASSERT_GT(revised.size(), 300u);
+  int compared = 0;
+  for (const auto& [t, r] : revised) {
+    auto it = oracle.find(t);
+    if (it == oracle.end() || !r.position || !it->second.position) continue;
+    // Instants the last frames never reached are still provisional.
+    if (t > run.sim->end_time() - absl::Milliseconds(300)) continue;
+    EXPECT_EQ(r.position->mean, it->second.position->mean);
+    ++compared;
+  }
+  EXPECT_GT(compared, 300);
 }
 
 TEST(TrackerTest, FollowsTheOperatorWithHonestCovariance) {

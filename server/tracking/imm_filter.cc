@@ -1,0 +1,146 @@
+#include "server/tracking/imm_filter.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+namespace tether::tracking {
+namespace {
+
+// A mode never falls below this probability, so it can take over again at
+// once (the usual floor against numerical lock-out).
+constexpr double kMinModeProbability = 1e-4;
+
+}  // namespace
+
+ImmFilter::ImmFilter(std::vector<MotionMode> modes, const Eigen::Vector2d& p,
+                     const Eigen::Matrix2d& cov_p, double velocity_sigma_mps)
+    : modes_(std::move(modes)) {
+  if (modes_.empty()) modes_.push_back(MotionMode());
+  for (size_t i = 0; i < modes_.size(); ++i) filters_.emplace_back(p, cov_p, velocity_sigma_mps);
+  mu_.assign(modes_.size(), 1.0 / static_cast<double>(modes_.size()));
+  Combine();
+}
+
+void ImmFilter::Predict(double dt_s) {
+  const size_t n = modes_.size();
+  if (n > 1 && dt_s > 0.0) {
+    // Switching over dt: leave mode i with probability 1 - exp(-dt / sojourn),
+    // spread evenly over the other modes.
+    std::vector<std::vector<double>> pi(n, std::vector<double>(n, 0.0));
+    for (size_t i = 0; i < n; ++i) {
+      const double leave =
+          modes_[i].mean_sojourn_s > 0.0 ? 1.0 - std::exp(-dt_s / modes_[i].mean_sojourn_s) : 0.0;
+      for (size_t j = 0; j < n; ++j) {
+        pi[i][j] = i == j ? 1.0 - leave : leave / static_cast<double>(n - 1);
+      }
+    }
+    // Mixing: c_j = sum_i pi_ij mu_i, mu_i|j = pi_ij mu_i / c_j.
+    std::vector<double> c(n, 0.0);
+    for (size_t j = 0; j < n; ++j) {
+      for (size_t i = 0; i < n; ++i) c[j] += pi[i][j] * mu_[i];
+    }
+    std::vector<CvFilter> mixed;
+    mixed.reserve(n);
+    for (size_t j = 0; j < n; ++j) {
+      Vector4 x0 = Vector4::Zero();
+      for (size_t i = 0; i < n; ++i) x0 += pi[i][j] * mu_[i] / c[j] * filters_[i].x();
+      Matrix4 P0 = Matrix4::Zero();
+      for (size_t i = 0; i < n; ++i) {
+        const Vector4 d = filters_[i].x() - x0;
+        P0 += pi[i][j] * mu_[i] / c[j] * (filters_[i].P() + d * d.transpose());
+      }
+      mixed.push_back(CvFilter::FromState(x0, P0));
+    }
+    filters_ = std::move(mixed);
+    mu_ = c;
+  }
+  for (size_t j = 0; j < n; ++j) filters_[j].Predict(dt_s, modes_[j].accel_psd);
+  Combine();
+}
+
+template <typename UpdateFn>
+absl::StatusOr<UpdateResult> ImmFilter::UpdateModes(double gate, UpdateFn update) {
+  const size_t n = modes_.size();
+  std::vector<CvFilter> updated = filters_;
+  std::vector<double> log_l(n, 0.0);
+  for (size_t j = 0; j < n; ++j) {
+    auto r = update(updated[j]);
+    if (!r.ok()) return r.status();
+    log_l[j] = r->log_likelihood;
+  }
+  filters_ = std::move(updated);
+  if (n > 1) {
+    const double top = *std::max_element(log_l.begin(), log_l.end());
+    double sum = 0.0;
+    for (size_t j = 0; j < n; ++j) {
+      mu_[j] *= std::exp(log_l[j] - top);
+      sum += mu_[j];
+    }
+    for (double& m : mu_) m = std::max(m / sum, kMinModeProbability);
+    sum = 0.0;
+    for (double m : mu_) sum += m;
+    for (double& m : mu_) m /= sum;
+  }
+  Combine();
+  UpdateResult result;
+  result.applied = true;
+  (void)gate;
+  return result;
+}
+
+absl::StatusOr<UpdateResult> ImmFilter::UpdatePosition(const Eigen::Vector2d& z,
+                                                       const Eigen::Matrix2d& R, double gate) {
+  auto nis = PositionNis(z, R);
+  if (!nis.ok()) return nis.status();
+  if (!(*nis <= gate)) return UpdateResult{*nis, 2, 0.0, false};
+  auto r = UpdateModes(gate, [&](CvFilter& f) {
+    return f.UpdatePosition(z, R, std::numeric_limits<double>::infinity());
+  });
+  if (r.ok()) {
+    r->nis = *nis;
+    r->dof = 2;
+  }
+  return r;
+}
+
+absl::StatusOr<UpdateResult> ImmFilter::UpdateRanges(const std::vector<Eigen::Vector2d>& anchors_O,
+                                                     const Eigen::VectorXd& ranges,
+                                                     const Eigen::MatrixXd& R, double gate) {
+  auto nis = RangesNis(anchors_O, ranges, R);
+  if (!nis.ok()) return nis.status();
+  const int dof = static_cast<int>(ranges.size());
+  if (!(*nis <= gate)) return UpdateResult{*nis, dof, 0.0, false};
+  auto r = UpdateModes(gate, [&](CvFilter& f) {
+    return f.UpdateRanges(anchors_O, ranges, R, std::numeric_limits<double>::infinity());
+  });
+  if (r.ok()) {
+    r->nis = *nis;
+    r->dof = dof;
+  }
+  return r;
+}
+
+absl::StatusOr<double> ImmFilter::PositionNis(const Eigen::Vector2d& z,
+                                              const Eigen::Matrix2d& R) const {
+  return CvFilter::FromState(x_, P_).PositionNis(z, R);
+}
+
+absl::StatusOr<double> ImmFilter::RangesNis(const std::vector<Eigen::Vector2d>& anchors_O,
+                                            const Eigen::VectorXd& ranges,
+                                            const Eigen::MatrixXd& R) const {
+  return CvFilter::FromState(x_, P_).RangesNis(anchors_O, ranges, R);
+}
+
+void ImmFilter::Combine() {
+  x_.setZero();
+  for (size_t j = 0; j < filters_.size(); ++j) x_ += mu_[j] * filters_[j].x();
+  P_.setZero();
+  for (size_t j = 0; j < filters_.size(); ++j) {
+    const Vector4 d = filters_[j].x() - x_;
+    P_ += mu_[j] * (filters_[j].P() + d * d.transpose());
+  }
+  P_ = 0.5 * (P_ + P_.transpose());
+}
+
+}  // namespace tether::tracking

@@ -1,0 +1,64 @@
+#pragma once
+// Interacting multiple models (Blom and Bar-Shalom) over constant-velocity
+// Kalman filters that differ only in their white-acceleration density q: a
+// person walking steadily (or standing) needs a small q, one who starts,
+// stops or turns a large one. One mode is a plain CvFilter.
+//
+// Each cycle: mix the modes' estimates by the Markov switching
+// probabilities over dt, predict each mode with its own q, update each with
+// the measurement (Joseph form, cv_filter.h), and reweigh the modes by their
+// measurement likelihoods. The published estimate is the moment-matched mix.
+// Value type: thread-compatible (copied when the tracker rolls back).
+
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "server/tracking/cv_filter.h"
+
+namespace tether::tracking {
+
+struct MotionMode {
+  double accel_psd = 0.3;    // q [m^2/s^3]
+  double mean_sojourn_s = 0; // expected time in the mode before switching (0 = never leaves)
+};
+
+class ImmFilter {
+ public:
+  ImmFilter() = default;
+  // Modes (at least one) start with equal probability.
+  ImmFilter(std::vector<MotionMode> modes, const Eigen::Vector2d& p, const Eigen::Matrix2d& cov_p,
+            double velocity_sigma_mps);
+
+  void Predict(double dt_s);
+  // As CvFilter's; the gate applies to the mixed estimate's NIS.
+  absl::StatusOr<UpdateResult> UpdatePosition(const Eigen::Vector2d& z, const Eigen::Matrix2d& R,
+                                              double gate);
+  absl::StatusOr<UpdateResult> UpdateRanges(const std::vector<Eigen::Vector2d>& anchors_O,
+                                            const Eigen::VectorXd& ranges,
+                                            const Eigen::MatrixXd& R, double gate);
+  absl::StatusOr<double> PositionNis(const Eigen::Vector2d& z, const Eigen::Matrix2d& R) const;
+  absl::StatusOr<double> RangesNis(const std::vector<Eigen::Vector2d>& anchors_O,
+                                   const Eigen::VectorXd& ranges, const Eigen::MatrixXd& R) const;
+
+  // The moment-matched mix of the modes.
+  const Vector4& x() const { return x_; }
+  const Matrix4& P() const { return P_; }
+  Eigen::Vector2d position() const { return x_.head<2>(); }
+  Eigen::Matrix2d position_cov() const { return P_.topLeftCorner<2, 2>(); }
+  Eigen::Vector2d velocity() const { return x_.tail<2>(); }
+  Eigen::Matrix2d velocity_cov() const { return P_.bottomRightCorner<2, 2>(); }
+  const std::vector<double>& mode_probabilities() const { return mu_; }
+
+ private:
+  template <typename UpdateFn>
+  absl::StatusOr<UpdateResult> UpdateModes(double gate, UpdateFn update);
+  void Combine();
+
+  std::vector<MotionMode> modes_;
+  std::vector<CvFilter> filters_;
+  std::vector<double> mu_;
+  Vector4 x_ = Vector4::Zero();
+  Matrix4 P_ = Matrix4::Identity();
+};
+
+}  // namespace tether::tracking

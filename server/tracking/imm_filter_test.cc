@@ -1,0 +1,99 @@
+#include "server/tracking/imm_filter.h"
+
+#include <random>
+
+#include "Eigen/Eigenvalues"
+#include "gtest/gtest.h"
+
+namespace tether::tracking {
+namespace {
+
+const std::vector<MotionMode> kTwoModes = {{0.1, 4.0}, {2.0, 1.5}};
+
+void ExpectSymmetricPsd(const Matrix4& P) {
+  EXPECT_LT((P - P.transpose()).norm(), 1e-12);
+  Eigen::SelfAdjointEigenSolver<Matrix4> eig(P);
+  EXPECT_GE(eig.eigenvalues().minCoeff(), -1e-12);
+}
+
+TEST(ImmFilterTest, OneModeIsTheConstantVelocityFilter) {
+  const Eigen::Vector2d p(3.0, 0.5);
+  const Eigen::Matrix2d cov = Eigen::Matrix2d::Identity() * 0.04;
+  ImmFilter imm({{0.3, 0.0}}, p, cov, 1.0);
+  CvFilter cv(p, cov, 1.0);
+  std::mt19937 rng(3);
+  std::normal_distribution<double> n01;
+  for (int k = 0; k < 50; ++k) {
+    imm.Predict(0.02);
+    cv.Predict(0.02, 0.3);
+    const Eigen::Vector2d z = p + Eigen::Vector2d(0.05 * n01(rng), 0.05 * n01(rng));
+    const Eigen::Matrix2d R = Eigen::Matrix2d::Identity() * 0.0025;
+    ASSERT_TRUE(imm.UpdatePosition(z, R, 1e9).ok());
+    ASSERT_TRUE(cv.UpdatePosition(z, R, 1e9).ok());
+  }
+  EXPECT_LT((imm.x() - cv.x()).norm(), 1e-12);
+  EXPECT_LT((imm.P() - cv.P()).norm(), 1e-12);
+}
+
+TEST(ImmFilterTest, ManoeuvreModeTakesOverInATurnAndHandsBack) {
+  ImmFilter imm(kTwoModes, {2.0, 0.0}, Eigen::Matrix2d::Identity() * 0.01, 0.5);
+  std::mt19937 rng(5);
+  std::normal_distribution<double> n01;
+  Eigen::Vector2d p(2.0, 0.0), v(1.0, 0.0);
+  const double dt = 1.0 / 15.0;
+  const Eigen::Matrix2d R = Eigen::Matrix2d::Identity() * 0.03 * 0.03;
+  auto step = [&]() {
+    p += v * dt;
+    imm.Predict(dt);
+    const Eigen::Vector2d z = p + Eigen::Vector2d(0.03 * n01(rng), 0.03 * n01(rng));
+    ASSERT_TRUE(imm.UpdatePosition(z, R, 1e9).ok());
+    ExpectSymmetricPsd(imm.P());
+  };
+  for (int k = 0; k < 75; ++k) step();  // 5 s straight
+  EXPECT_GT(imm.mode_probabilities()[0], 0.7);
+  // A sharp turn: the velocity rotates by 90 degrees in 0.4 s.
+  double peak = 0.0;
+  for (int k = 0; k < 6; ++k) {
+    const double a = 3.14159265358979 / 2 / 6;
+    v = Eigen::Vector2d(std::cos(a) * v.x() - std::sin(a) * v.y(),
+                        std::sin(a) * v.x() + std::cos(a) * v.y());
+    step();
+    peak = std::max(peak, imm.mode_probabilities()[1]);
+  }
+  EXPECT_GT(peak, 0.5);
+  for (int k = 0; k < 75; ++k) step();  // straight again
+  EXPECT_GT(imm.mode_probabilities()[0], 0.7);
+  double sum = 0.0;
+  for (double m : imm.mode_probabilities()) sum += m;
+  EXPECT_NEAR(sum, 1.0, 1e-12);
+}
+
+TEST(ImmFilterTest, RangeUpdatesKeepTheCovariancePsdAndGateOnTheMix) {
+  ImmFilter imm(kTwoModes, {3.0, 0.2}, Eigen::Matrix2d::Identity() * 0.25, 1.0);
+  const std::vector<Eigen::Vector2d> anchors = {{0.0, -0.3}, {0.0, 0.3}};
+  std::mt19937 rng(9);
+  std::normal_distribution<double> n01;
+  const Eigen::Vector2d truth(3.0, 0.2);
+  for (int k = 0; k < 100; ++k) {
+    imm.Predict(0.02);
+    Eigen::VectorXd z(2);
+    for (int i = 0; i < 2; ++i) z(i) = (truth - anchors[i]).norm() + 0.05 * n01(rng);
+    auto r = imm.UpdateRanges(anchors, z, Eigen::Matrix2d::Identity() * 0.0025, 1e9);
+    ASSERT_TRUE(r.ok()) << r.status();
+    EXPECT_TRUE(r->applied);
+    ExpectSymmetricPsd(imm.P());
+  }
+  EXPECT_LT((imm.position() - truth).norm(), 0.5);
+  // A range 2 m off is gated on the mixed estimate's NIS, and changes nothing.
+  const Vector4 before = imm.x();
+  Eigen::VectorXd far(2);
+  far << (truth - anchors[0]).norm() + 2.0, (truth - anchors[1]).norm() + 2.0;
+  auto r = imm.UpdateRanges(anchors, far, Eigen::Matrix2d::Identity() * 0.0025, 13.8);
+  ASSERT_TRUE(r.ok());
+  EXPECT_FALSE(r->applied);
+  EXPECT_GT(r->nis, 13.8);
+  EXPECT_EQ(imm.x(), before);
+}
+
+}  // namespace
+}  // namespace tether::tracking
