@@ -61,7 +61,10 @@ set(integration_env
   "PYTHONPATH=${TETHER_PYTHON_STUBS_DIR}:${PROJECT_SOURCE_DIR}/clients/python"
   "PYTHONDONTWRITEBYTECODE=1"
   "TETHERD=$<TARGET_FILE:tetherd>"
-  "TETHER_BUILD_DIR=${CMAKE_BINARY_DIR}")
+  "TETHER_BUILD_DIR=${CMAKE_BINARY_DIR}"
+  # tetherd runs in the source tree, where perception's models/ folder is.
+  "TETHER_SOURCE_DIR=${PROJECT_SOURCE_DIR}"
+  "TETHER_DEFAULT_ASSETS_DIR=${TETHER_DEFAULT_ASSETS_DIR}")
 if(TARGET tether)
   list(APPEND integration_env "TETHER_CLI=$<TARGET_FILE:tether>")
 endif()

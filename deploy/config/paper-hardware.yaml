@@ -53,6 +53,45 @@ fusion:
   gate_probability: 0.99
   max_pairing_gap_ms: 20
 
+perception:
+  # The networks of docs/perception.md. scripts/fetch-models puts the npm models
+  # (fr_feature.onnx, ...) in a models directory; yunet, osnet and the tf-pose
+  # graph come from their own projects (docs/perception.md, "Models").
+  models_dir: /var/lib/tether/models
+  rate_hz: 15             # the worker's most frames per second
+  depth_window_px: 5      # median depth in this square around a keypoint
+  face_detector:
+    kind: yunet           # yunet | blazeface | rfb320 | none
+    path: face_detection_yunet_2026may.onnx
+    score_threshold: 0.6
+    nms_iou_threshold: 0.3
+    input_width: 640      # 848x480 letterboxed at scale 0.75
+    input_height: 384
+  face_embedder:
+    kind: arcface
+    path: fr_feature.onnx
+  body_embedder:
+    kind: osnet           # osnet | histogram | none
+    path: osnet_x0_25_msmt17.onnx
+  pose:
+    kind: openpose        # openpose | hog | none
+    path: tfpose_mobilenet_v2_small_432x368_opencv46-patched.pb
+    heatmap_threshold: 0.3  # tf-pose peaks are lower than the paper's network's
+    paf_threshold: 0.05
+    min_keypoints: 3
+
+identity:
+  # docs/identity.md: calibrated on the real photos.
+  face_threshold: 0.45
+  face_slope: 12
+  body_threshold: 0.75    # osnet; 0.8 with the histogram descriptor
+  body_slope: 8
+  uwb_log_odds: 1.5
+  memory_s: 2
+  accept_score: 0.8
+  release_score: 0.5
+  store_images: false     # embeddings only
+
 service:
   listen: 0.0.0.0:50051
   max_streams: 64

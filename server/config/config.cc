@@ -240,6 +240,19 @@ Handler Number(Context& ctx, double* out, Range range = Range::Any()) {
   };
 }
 
+// true or false (YAML 1.2 spellings only: a typo such as "ture" is an error,
+// not a silent false).
+Handler Boolean(Context& ctx, bool* out) {
+  return [&ctx, out](const YAML::Node& node, const std::string& path) {
+    const std::string v = node.IsScalar() ? node.Scalar() : "";
+    if (node.IsScalar() && (v == "true" || v == "false")) {
+      *out = v == "true";
+      return;
+    }
+    ctx.Add(node.Mark(), path, absl::StrCat("expected true or false, got ", Describe(node)));
+  };
+}
+
 // A number that may also be null (written as `~`, `null` or nothing) = not set.
 Handler OptionalNumber(Context& ctx, std::optional<double>* out, Range range = Range::Any()) {
   return [&ctx, out, range](const YAML::Node& node, const std::string& path) {
@@ -836,9 +849,12 @@ void ReadRoot(Context& ctx, const YAML::Node& root, TetherConfig* out) {
                    {"face_slope", Number(ctx, &c.face_slope, Range::Positive())},
                    {"body_threshold", Number(ctx, &c.body_threshold, Range::Closed(-1, 1))},
                    {"body_slope", Number(ctx, &c.body_slope, Range::Positive())},
+                   {"face_max_log_odds", Number(ctx, &c.face_max_log_odds, Range::Positive())},
+                   {"body_max_log_odds", Number(ctx, &c.body_max_log_odds, Range::Positive())},
                    {"uwb_log_odds", Number(ctx, &c.uwb_log_odds, Range::NonNegative())},
                    {"memory_s", Number(ctx, &c.memory_s, Range::Positive())},
                    {"accept_score", Number(ctx, &c.accept_score, Range::Open(0, 1))},
+                   {"store_images", Boolean(ctx, &c.store_images)},
                    {"release_score", Number(ctx, &c.release_score, Range::Open(0, 1))}});
           if (c.release_score > c.accept_score) {
             ctx.Add(n.Mark(), p + ".release_score",

@@ -183,10 +183,19 @@ struct PerceptionConfig {
 // (track, operator). Each cue's evidence is a log-odds term
 // slope * (cosine - threshold): positive above the threshold, negative below.
 struct IdentityConfig {
-  double face_threshold = 0.35;  // cosine where face evidence is neutral
-  double face_slope = 14.0;      // log-odds per unit cosine
-  double body_threshold = 0.55;
-  double body_slope = 10.0;
+  // Calibrated on the real photos (docs/identity.md): fr_feature.onnx gives
+  // 0.70-0.73 for the same person, -0.13 to 0.22 for different people; the
+  // default body descriptor (colour histogram) 0.73-0.87 for the same person
+  // and up to 0.78 for two men in dark suits, so body evidence is weak.
+  double face_threshold = 0.45;  // cosine where face evidence is neutral
+  double face_slope = 12.0;      // log-odds per unit cosine
+  double body_threshold = 0.80;  // histogram; osnet: 0.75 (deploy/config/paper-hardware.yaml)
+  double body_slope = 8.0;
+  // A cue's evidence is bounded by how much it can tell people apart: one
+  // photo's body crop (a portrait against a full figure) can differ wildly
+  // for the same person, so body evidence never outweighs a clear face.
+  double face_max_log_odds = 6.0;
+  double body_max_log_odds = 1.0;
   double uwb_log_odds = 1.5;     // the track agrees with the operator's tag
   // Evidence accumulates over frames with this half-life [s].
   double memory_s = 2.0;
@@ -194,6 +203,9 @@ struct IdentityConfig {
   // score drops below release_score (hysteresis); otherwise it is unknown.
   double accept_score = 0.8;
   double release_score = 0.5;
+  // Keep the enrollment photos themselves in the operator database (only
+  // embeddings otherwise; photos are biometric data: off unless needed).
+  bool store_images = false;
 };
 
 struct TetherConfig {

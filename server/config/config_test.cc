@@ -515,5 +515,146 @@ TEST(ConfigTest, ExampleConfigsParseCleanly) {
   EXPECT_EQ(hw->uwb.anchors[0].id, "generic");
 }
 
+TEST(ConfigTest, PerceptionDefaults) {
+  const PerceptionConfig p = DefaultConfig().perception;
+  EXPECT_EQ(p.models_dir, "models");
+  EXPECT_DOUBLE_EQ(p.rate_hz, 15.0);
+  EXPECT_EQ(p.depth_window_px, 5);
+  // The defaults need only what scripts/fetch-models gets (or no model).
+  EXPECT_EQ(p.face_detector.kind, FaceDetectorKind::kRfb320);
+  EXPECT_EQ(p.face_embedder.kind, FaceEmbedderKind::kArcFace);
+  EXPECT_EQ(p.body_embedder.kind, BodyEmbedderKind::kHistogram);
+  EXPECT_EQ(p.pose.kind, PoseEstimatorKind::kHog);
+  EXPECT_EQ(p.face_detector.path, "");  // the kind's default file
+  EXPECT_FALSE(p.face_detector.score_threshold.has_value());  // the kind's own
+  EXPECT_EQ(p.face_detector.input_width, 640);
+  EXPECT_EQ(p.face_detector.input_height, 384);
+  EXPECT_DOUBLE_EQ(p.pose.heatmap_threshold, 0.3);
+  EXPECT_EQ(p.pose.min_keypoints, 3);
+}
+
+TEST(ConfigTest, PerceptionValuesRoundTrip) {
+  const absl::StatusOr<TetherConfig> c = ParseConfig(R"(
+perception:
+  models_dir: /opt/tether/models
+  rate_hz: 10
+  depth_window_px: 7
+  face_detector:
+    kind: yunet
+    path: face_detection_yunet_2026may.onnx
+    score_threshold: 0.7
+    nms_iou_threshold: 0.4
+    input_width: 864
+    input_height: 480
+  face_embedder: {kind: arcface, path: /abs/fr_feature.onnx}
+  body_embedder: {kind: osnet, path: osnet_x0_25_msmt17.onnx}
+  pose:
+    kind: openpose
+    path: tfpose.pb
+    heatmap_threshold: 0.5
+    paf_threshold: 0.1
+    min_keypoints: 4
+    hog_image_scale: 0.5
+)");
+  ASSERT_TRUE(c.ok()) << c.status();
+  const PerceptionConfig& p = c->perception;
+  EXPECT_EQ(p.models_dir, "/opt/tether/models");
+  EXPECT_DOUBLE_EQ(p.rate_hz, 10);
+  EXPECT_EQ(p.depth_window_px, 7);
+  EXPECT_EQ(p.face_detector.kind, FaceDetectorKind::kYuNet);
+  EXPECT_EQ(p.face_detector.path, "face_detection_yunet_2026may.onnx");
+  EXPECT_EQ(p.face_detector.score_threshold, 0.7);
+  EXPECT_DOUBLE_EQ(p.face_detector.nms_iou_threshold, 0.4);
+  EXPECT_EQ(p.face_detector.input_width, 864);
+  EXPECT_EQ(p.face_detector.input_height, 480);
+  EXPECT_EQ(p.face_embedder.kind, FaceEmbedderKind::kArcFace);
+  EXPECT_EQ(p.face_embedder.path, "/abs/fr_feature.onnx");
+  EXPECT_EQ(p.body_embedder.kind, BodyEmbedderKind::kOsnet);
+  EXPECT_EQ(p.pose.kind, PoseEstimatorKind::kOpenPose);
+  EXPECT_EQ(p.pose.path, "tfpose.pb");
+  EXPECT_DOUBLE_EQ(p.pose.heatmap_threshold, 0.5);
+  EXPECT_DOUBLE_EQ(p.pose.paf_threshold, 0.1);
+  EXPECT_EQ(p.pose.min_keypoints, 4);
+  EXPECT_DOUBLE_EQ(p.pose.hog_image_scale, 0.5);
+
+  const absl::StatusOr<TetherConfig> off = ParseConfig(
+      "perception:\n  face_detector: {kind: none}\n  face_embedder: {kind: none}\n"
+      "  body_embedder: {kind: histogram}\n  pose: {kind: hog}\n");
+  ASSERT_TRUE(off.ok()) << off.status();
+  EXPECT_EQ(off->perception.face_detector.kind, FaceDetectorKind::kNone);
+  EXPECT_EQ(off->perception.body_embedder.kind, BodyEmbedderKind::kHistogram);
+  EXPECT_EQ(off->perception.pose.kind, PoseEstimatorKind::kHog);
+}
+
+TEST(ConfigTest, PaperHardwareNamesTheStrongModels) {
+  const absl::StatusOr<TetherConfig> hw =
+      LoadConfigFile(std::string(TETHER_SOURCE_DIR) + "/deploy/config/paper-hardware.yaml");
+  ASSERT_TRUE(hw.ok()) << hw.status();
+  const PerceptionConfig& p = hw->perception;
+  EXPECT_EQ(p.face_detector.kind, FaceDetectorKind::kYuNet);
+  EXPECT_EQ(p.body_embedder.kind, BodyEmbedderKind::kOsnet);
+  EXPECT_EQ(p.pose.kind, PoseEstimatorKind::kOpenPose);
+  EXPECT_EQ(p.models_dir, "/var/lib/tether/models");
+}
+
+TEST(ConfigTest, PerceptionProblems) {
+  EXPECT_THAT(Problems("perception: {face_detector: {kind: mtcnn}}\n"),
+              ElementsAre(Problem(1, 36, "perception.face_detector.kind",
+                                  "expected one of yunet, blazeface, rfb320, none")));
+  EXPECT_THAT(Problems("perception: {face_detector: {input_width: 100}}\n"),
+              ElementsAre(Problem(1, 43, "perception.face_detector.input_width",
+                                  "must be a multiple of 32, got 100")));
+  EXPECT_THAT(Problems("perception: {pose: {heatmap_threshold: 1.5}}\n"),
+              ElementsAre(Problem(1, 40, "perception.pose.heatmap_threshold",
+                                  "must be in (0, 1), got 1.5")));
+  EXPECT_THAT(Problems("perception: {pose: {min_keypoints: 0}}\n"),
+              ElementsAre(Problem(1, 36, "perception.pose.min_keypoints", "must be in [1, 18]")));
+  EXPECT_THAT(Problems("perception: {rate_hz: 0}\n"),
+              ElementsAre(Problem(1, 23, "perception.rate_hz", "must be > 0")));
+  EXPECT_THAT(Problems("perception: {body_embeder: {kind: osnet}}\n"),
+              ElementsAre(Problem(1, 14, "perception.body_embeder",
+                                  "did you mean \"body_embedder\"?")));
+  EXPECT_THAT(Problems("perception: {face_embedder: {kind: osnet}}\n"),
+              ElementsAre(Problem(1, 36, "perception.face_embedder.kind",
+                                  "expected one of arcface, none")));
+}
+
+TEST(ConfigTest, TrackingAndIdentityValuesRoundTrip) {
+  const absl::StatusOr<TetherConfig> c = ParseConfig(R"(
+tracking:
+  motion_model: cv
+  accel_psd: 0.5
+  imm_steady_accel_psd: 0.05
+  imm_manoeuvre_accel_psd: 3
+identity:
+  face_threshold: 0.4
+  body_slope: 6
+  accept_score: 0.9
+  release_score: 0.6
+  store_images: true
+)");
+  ASSERT_TRUE(c.ok()) << c.status();
+  EXPECT_EQ(c->tracking.motion_model, MotionModel::kCv);
+  EXPECT_DOUBLE_EQ(c->tracking.accel_psd, 0.5);
+  EXPECT_DOUBLE_EQ(c->tracking.imm_steady_accel_psd, 0.05);
+  EXPECT_DOUBLE_EQ(c->tracking.imm_manoeuvre_accel_psd, 3.0);
+  EXPECT_DOUBLE_EQ(c->identity.face_threshold, 0.4);
+  EXPECT_DOUBLE_EQ(c->identity.body_slope, 6.0);
+  EXPECT_DOUBLE_EQ(c->identity.accept_score, 0.9);
+  EXPECT_DOUBLE_EQ(c->identity.release_score, 0.6);
+  EXPECT_TRUE(c->identity.store_images);
+  EXPECT_EQ(DefaultConfig().tracking.motion_model, MotionModel::kImm);
+  EXPECT_FALSE(DefaultConfig().identity.store_images);
+}
+
+TEST(ConfigTest, IdentityProblems) {
+  EXPECT_THAT(Problems("identity: {store_images: yes please}\n"),
+              ElementsAre(Problem(1, 26, "identity.store_images", "expected true or false")));
+  EXPECT_THAT(Problems("identity: {accept_score: 0.6, release_score: 0.7}\n"),
+              ElementsAre(Problem(1, 11, "identity.release_score", "must be <= accept_score")));
+  EXPECT_THAT(Problems("tracking: {motion_model: kalman}\n"),
+              ElementsAre(Problem(1, 26, "tracking.motion_model", "expected one of")));
+}
+
 }  // namespace
 }  // namespace tether::config

@@ -29,9 +29,16 @@ std::optional<double> BestCosine(const std::vector<float>& embedding,
 
 double EvidenceLogOdds(const config::IdentityConfig& config, std::optional<double> face_cosine,
                        std::optional<double> body_cosine, bool uwb_agrees) {
+  auto bounded = [](double v, double max) { return std::clamp(v, -max, max); };
   double l = 0.0;
-  if (face_cosine) l += config.face_slope * (*face_cosine - config.face_threshold);
-  if (body_cosine) l += config.body_slope * (*body_cosine - config.body_threshold);
+  if (face_cosine) {
+    l += bounded(config.face_slope * (*face_cosine - config.face_threshold),
+                 config.face_max_log_odds);
+  }
+  if (body_cosine) {
+    l += bounded(config.body_slope * (*body_cosine - config.body_threshold),
+                 config.body_max_log_odds);
+  }
   if (uwb_agrees) l += config.uwb_log_odds;
   return l;
 }

@@ -40,6 +40,11 @@ TEST(IdentityScorerTest, EvidenceIsLogOddsAroundTheThresholds) {
                    config.body_slope * 0.1);
   EXPECT_DOUBLE_EQ(EvidenceLogOdds(config, std::nullopt, std::nullopt, true),
                    config.uwb_log_odds);
+  // Bounded: a body crop can say only so much.
+  EXPECT_DOUBLE_EQ(EvidenceLogOdds(config, std::nullopt, -1.0, false), -config.body_max_log_odds);
+  EXPECT_DOUBLE_EQ(EvidenceLogOdds(config, 1.0, std::nullopt, false),
+                   std::min(config.face_max_log_odds,
+                            config.face_slope * (1.0 - config.face_threshold)));
   EXPECT_NEAR(Logistic(0.0), 0.5, 1e-15);
   EXPECT_NEAR(Logistic(std::log(4.0)), 0.8, 1e-12);
 }
@@ -68,6 +73,8 @@ TEST(IdentityScorerTest, MatchOnceNamesTheOperatorOrUnknown) {
 
 TEST(IdentityScorerTest, TrackAccumulatesEvidenceWithHysteresis) {
   config::IdentityConfig config;
+  config.body_threshold = 0.55;  // weak evidence at 0.6, negative at 0.5
+  config.body_slope = 10.0;
   const Gallery gallery = TwoOperators();
   TrackIdentity track;
   absl::Time t = absl::UnixEpoch();

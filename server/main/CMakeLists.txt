@@ -1,6 +1,7 @@
 # `tether`: the command-line tools (subcommands in tether_main.cc).
 add_executable(tether tether_main.cc)
-target_link_libraries(tether PRIVATE tether_tools tether_recording tether_evaluation absl::span)
+target_link_libraries(tether PRIVATE tether_tools tether_recording tether_evaluation
+  tether_perception absl::span)
 tether_set_warnings(tether)
 
 # Smoke run of the design tool with the built-in defaults.
@@ -11,5 +12,6 @@ add_test(NAME tether_evaluate_cli COMMAND tether evaluate --scenario straight_wa
 # `tetherd`: the service.
 add_executable(tetherd tetherd_main.cc)
 target_link_libraries(tetherd PRIVATE tether_service tether_engine tether_config tether_identity
+  tether_perception
   gRPC::grpc++_reflection absl::flags absl::flags_parse absl::flags_usage)
 tether_set_warnings(tetherd)

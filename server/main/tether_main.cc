@@ -11,6 +11,7 @@
 
 #include "absl/types/span.h"
 #include "server/evaluation/evaluate_command.h"
+#include "server/perception/perception_bench.h"
 #include "server/recording/recording_command.h"
 #include "server/tools/uncertainty.h"
 
@@ -32,6 +33,8 @@ constexpr Subcommand kSubcommands[] = {
      &tether::recording::RunRecordingCommand},
     {"evaluate", "accuracy of the sensors, per-frame fusion and tracker on simulated scenarios",
      &tether::evaluation::RunEvaluateCommand},
+    {"perception-bench", "per-stage perception latency on a photo at 848x480 (docs/perception.md)",
+     &tether::perception::RunPerceptionBenchCommand},
 };
 
 void PrintUsage(std::ostream& out) {

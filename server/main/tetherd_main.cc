@@ -28,6 +28,7 @@
 #include "server/config/config.h"
 #include "server/engine/engine.h"
 #include "server/identity/operator_store.h"
+#include "server/perception/pipeline.h"
 #include "server/identity/sqlite_operator_store.h"
 #include "server/service/tracker_service.h"
 #include "server/sim/simulator.h"
@@ -144,10 +145,18 @@ int Main(int argc, char** argv) {
                          record.body_templates);
   }
 
+  // Perception for uploaded photos: every configured model is loaded and
+  // checked now, so a missing or wrong model stops start-up, not a request.
+  auto perception = perception::PerceptionPipeline::Create(config.perception, config.camera);
+  if (!perception.ok()) return Fail(std::string(perception.status().message()));
+  std::cout << "tetherd: perception " << (*perception)->Describe() << "\n";
+  service::ImageAnalyser images(std::move(*perception));
+
   service::ServiceOptions service_options;
   service_options.max_streams = config.service.max_streams;
   service_options.heartbeat = config.service.heartbeat;
-  service::TrackerService tracker(engine->get(), &operators, service_options);
+  service_options.identity = config.identity;
+  service::TrackerService tracker(engine->get(), &operators, service_options, &images);
   (*engine)->AddObserver(&tracker);
 
   // Keep the health proto's descriptor in the binary so reflection can serve it.

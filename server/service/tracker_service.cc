@@ -17,16 +17,6 @@ constexpr int kMaxPageSize = 1000;
 // replaced by a fresh snapshot (bounded memory for a stalled client).
 constexpr size_t kMaxPendingTracks = 1000;
 
-grpc::ServerUnaryReactor* Reply(grpc::CallbackServerContext* ctx, const grpc::Status& s) {
-  grpc::ServerUnaryReactor* r = ctx->DefaultReactor();
-  r->Finish(s);
-  return r;
-}
-
-grpc::Status Invalid(const std::string& message) {
-  return grpc::Status(grpc::StatusCode::INVALID_ARGUMENT, message);
-}
-
 // The period that `max_rate_hz` allows, or an error naming the field.
 absl::StatusOr<absl::Duration> MinPeriod(double max_rate_hz) {
   if (!std::isfinite(max_rate_hz) || max_rate_hz < 0) {
@@ -44,14 +34,6 @@ size_t Utf8Length(const std::string& s) {
   size_t n = 0;
   for (unsigned char c : s) n += (c & 0xC0) != 0x80;
   return n;
-}
-
-void ToProto(const identity::OperatorRecord& r, v1::Operator* out) {
-  out->set_name(identity::OperatorName(r.id));
-  out->set_display_name(r.display_name);
-  *out->mutable_create_time() = protoconv::ToProto(r.create_time);
-  out->set_face_templates(static_cast<int32_t>(r.face_templates.size()));
-  out->set_body_templates(static_cast<int32_t>(r.body_templates.size()));
 }
 
 // A stream refused before it started: finishes at once with `status`.
@@ -255,8 +237,10 @@ class TracksStream final : public ConflatingWriter<v1::StreamTracksResponse> {
 // ------------------------------------------------------------ TrackerService
 
 TrackerService::TrackerService(Engine* engine, identity::OperatorStoreInterface* operators,
-                               ServiceOptions options)
-    : engine_(engine), operators_(operators), options_(std::move(options)) {}
+                               ServiceOptions options, ImageAnalyser* images)
+    : engine_(engine), operators_(operators), options_(std::move(options)), images_(images) {
+  RefreshGallery();
+}
 
 TrackerService::~TrackerService() = default;
 
@@ -295,6 +279,7 @@ void TrackerService::FinishAllStreams() {
   const grpc::Status unavailable(grpc::StatusCode::UNAVAILABLE, "server is shutting down");
   for (PoseStream* s : pose_streams_) s->RequestFinish(unavailable);
   for (TracksStream* s : tracks_streams_) s->RequestFinish(unavailable);
+  AbortEnrollmentsLocked();
 }
 
 void TrackerService::OnTarget(const TargetEstimate& estimate) {
@@ -325,6 +310,7 @@ void TrackerService::OnTick(absl::Time) {
   absl::MutexLock lock(&mu_);
   for (PoseStream* s : pose_streams_) s->MaybeWrite(now);
   for (TracksStream* s : tracks_streams_) s->MaybeWrite(now);
+  TickEnrollmentsLocked();
 }
 
 grpc::ServerWriteReactor<v1::TargetPose>* TrackerService::StreamTargetPose(
@@ -372,6 +358,7 @@ grpc::ServerUnaryReactor* TrackerService::CreateOperator(grpc::CallbackServerCon
   identity::OperatorRecord record{req->operator_id(), display, absl::Now(), {}, {}, {}};
   s = operators_->Create(record);
   if (!s.ok()) return Reply(ctx, ToGrpc(s));
+  RefreshGallery();
   ToProto(record, resp);
   return Reply(ctx, grpc::Status::OK);
 }
@@ -417,6 +404,7 @@ grpc::ServerUnaryReactor* TrackerService::DeleteOperator(grpc::CallbackServerCon
   if (!id.ok()) return Reply(ctx, ToGrpc(id.status()));
   absl::Status s = operators_->Delete(*id);
   if (!s.ok()) return Reply(ctx, ToGrpc(s));
+  RefreshGallery();  // the tracks forget the operator too
   // Never keep following someone whose record is gone.
   if (engine_->target() == req->name()) engine_->SetTarget("");
   return Reply(ctx, grpc::Status::OK);

@@ -19,23 +19,34 @@
 #include "absl/synchronization/mutex.h"
 #include "server/engine/engine.h"
 #include "server/identity/operator_store.h"
+#include "server/service/image_analysis.h"
 #include "tether/v1/tracker.grpc.pb.h"
 
 namespace tether::service {
 
 struct ServiceOptions {
   int max_streams = 256;
+  config::IdentityConfig identity;
+  // Live enrollment (EnrollOperator).
+  int face_templates = 5;        // face captures
+  int body_templates = 12;       // body captures over the turn
+  absl::Duration capture_spacing = absl::Milliseconds(200);
+  absl::Duration enroll_timeout = absl::Seconds(60);
+  double min_person_height_px = 120;  // a person this tall in the image is close enough
   std::string version = TETHER_VERSION;
   absl::Duration heartbeat = absl::Seconds(1);
 };
 
 class PoseStream;
 class TracksStream;
+class EnrollmentSession;
 
 class TrackerService final : public v1::Tracker::CallbackService, public EngineObserver {
  public:
+  // `images` runs perception on uploaded photos; null = the image RPCs are
+  // FAILED_PRECONDITION (no perception configured).
   TrackerService(Engine* engine, identity::OperatorStoreInterface* operators,
-                 ServiceOptions options);
+                 ServiceOptions options, ImageAnalyser* images = nullptr);
   ~TrackerService() override;
 
   // Ends every open stream with UNAVAILABLE and refuses new ones (shutdown).
@@ -46,6 +57,11 @@ class TrackerService final : public v1::Tracker::CallbackService, public EngineO
   void OnTarget(const TargetEstimate& estimate) override;
   void OnTrackChanges(const std::vector<TrackEstimate>& changes) override;
   void OnTick(absl::Time now) override;
+  void OnDetections(const PersonDetections& detections) override;
+
+  // Sends every enrolled operator's templates to the engine (the tracks'
+  // identities). Called at start and after every change to the store.
+  void RefreshGallery();
 
   // tether.v1.Tracker
   grpc::ServerUnaryReactor* CreateOperator(grpc::CallbackServerContext* ctx,
@@ -60,6 +76,13 @@ class TrackerService final : public v1::Tracker::CallbackService, public EngineO
   grpc::ServerUnaryReactor* DeleteOperator(grpc::CallbackServerContext* ctx,
                                            const v1::DeleteOperatorRequest* req,
                                            google::protobuf::Empty* resp) override;
+  grpc::ServerWriteReactor<v1::EnrollmentProgress>* EnrollOperator(
+      grpc::CallbackServerContext* ctx, const v1::EnrollOperatorRequest* req) override;
+  grpc::ServerReadReactor<v1::UploadEnrollmentImagesRequest>* UploadEnrollmentImages(
+      grpc::CallbackServerContext* ctx, v1::Operator* resp) override;
+  grpc::ServerUnaryReactor* IdentifyImage(grpc::CallbackServerContext* ctx,
+                                          const v1::IdentifyImageRequest* req,
+                                          v1::IdentifyImageResponse* resp) override;
   grpc::ServerUnaryReactor* ListTracks(grpc::CallbackServerContext* ctx,
                                        const v1::ListTracksRequest* req,
                                        v1::ListTracksResponse* resp) override;
@@ -83,6 +106,12 @@ class TrackerService final : public v1::Tracker::CallbackService, public EngineO
  private:
   friend class PoseStream;
   friend class TracksStream;
+  friend class EnrollmentSession;
+  void RemoveEnrollment(EnrollmentSession* s);
+  // Live enrollments' timeouts and shutdown (identity_rpcs.cc).
+  void TickEnrollmentsLocked() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  void AbortEnrollmentsLocked() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+
   // Reserves a stream slot, or RESOURCE_EXHAUSTED / UNAVAILABLE.
   grpc::Status AdmitStream();
   void RemovePoseStream(PoseStream* s);
@@ -92,12 +121,14 @@ class TrackerService final : public v1::Tracker::CallbackService, public EngineO
   Engine* engine_;
   identity::OperatorStoreInterface* operators_;
   const ServiceOptions options_;
+  ImageAnalyser* images_;
 
   mutable absl::Mutex mu_;
   bool shutting_down_ ABSL_GUARDED_BY(mu_) = false;
   int streams_ ABSL_GUARDED_BY(mu_) = 0;  // admitted, not yet done
   std::set<PoseStream*> pose_streams_ ABSL_GUARDED_BY(mu_);
   std::set<TracksStream*> tracks_streams_ ABSL_GUARDED_BY(mu_);
+  std::set<EnrollmentSession*> enrollments_ ABSL_GUARDED_BY(mu_);
   uint64_t poses_published_ ABSL_GUARDED_BY(mu_) = 0;
 };
 

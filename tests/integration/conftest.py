@@ -92,8 +92,10 @@ class Tetherd:
         self.stdout_lines = []
         self._serving.clear()
         self._stderr = open(self.stderr_path, "wb")
+        # In the source tree: the default configuration finds models/ there.
         self.proc = subprocess.Popen(self.command(), stdout=subprocess.PIPE,
-                                     stderr=self._stderr, stdin=subprocess.DEVNULL)
+                                     stderr=self._stderr, stdin=subprocess.DEVNULL,
+                                     cwd=os.environ.get("TETHER_SOURCE_DIR") or None)
         self._reader = threading.Thread(target=self._read_stdout, daemon=True)
         self._reader.start()
 

@@ -366,15 +366,15 @@ def test_oversized_message(start_tetherd):
         client.get_operator("big")
 
 
-def test_identity_rpcs_are_unimplemented(client):
+def test_identity_rpcs_reject_truncated_images(client):
     e = rpc_error(client.stub.IdentifyImage, pb.IdentifyImageRequest(image=b"\xff\xd8\xff"))
-    assert e.code() == grpc.StatusCode.UNIMPLEMENTED, e
-    e = rpc_error(client.stub.EnrollOperator, pb.EnrollOperatorRequest(name=SIM_OPERATOR))
-    assert e.code() == grpc.StatusCode.UNIMPLEMENTED, e
+    assert e.code() == grpc.StatusCode.INVALID_ARGUMENT, e
+    assert e.details().startswith("image: not a JPEG or PNG"), e
     e = rpc_error(client.stub.UploadEnrollmentImages, iter([
         pb.UploadEnrollmentImagesRequest(name=SIM_OPERATOR),
         pb.UploadEnrollmentImagesRequest(image=b"\x89PNG")]))
-    assert e.code() == grpc.StatusCode.UNIMPLEMENTED, e
+    assert e.code() == grpc.StatusCode.INVALID_ARGUMENT, e
+    assert e.details().startswith("message 1: image: not a JPEG or PNG"), e
 
 
 def test_unreachable_server_is_unavailable():

@@ -139,6 +139,31 @@ class TetherClient:
         self._unary("DeleteOperator",
                     tracker_pb2.DeleteOperatorRequest(name=operator_name(id_or_name)))
 
+    # ---------------------------------------------------------------- enrollment, identity
+
+    def enroll_operator(self, id_or_name, timeout_s=0):
+        """Live enrollment from the camera: a Stream of EnrollmentProgress,
+        ending with STAGE_DONE (or an error such as DEADLINE_EXCEEDED)."""
+        return self._stream("EnrollOperator", tracker_pb2.EnrollOperatorRequest(
+            name=operator_name(id_or_name), timeout_s=timeout_s))
+
+    def upload_enrollment_images(self, id_or_name, images):
+        """Enrolls from photos (an iterable of JPEG/PNG bytes), all or none;
+        returns the Operator with its template counts."""
+        def requests():
+            yield tracker_pb2.UploadEnrollmentImagesRequest(name=operator_name(id_or_name))
+            for image in images:
+                yield tracker_pb2.UploadEnrollmentImagesRequest(image=image)
+        try:
+            return self.stub.UploadEnrollmentImages(requests(), timeout=self.timeout_s)
+        except grpc.RpcError as e:
+            raise errors.from_rpc_error(e, "UploadEnrollmentImages") from None
+
+    def identify_image(self, image):
+        """IdentifyImageResponse: every face and person in a JPEG/PNG, with
+        the best operator and score ("" = unknown)."""
+        return self._unary("IdentifyImage", tracker_pb2.IdentifyImageRequest(image=image))
+
     # ---------------------------------------------------------------- target
 
     def set_target(self, id_or_name):
