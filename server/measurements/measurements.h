@@ -44,6 +44,11 @@ struct PersonDetection {
   double score = 1.0;
   // Appearance embeddings (L2-normalised), when perception produced them.
   std::vector<float> face_embedding;  // empty when no face was seen
+  // The face's quality, for enrollment: its box height and its sharpness
+  // (variance of the Laplacian over the face at 112x112; perception's
+  // Sharpness()). 0 / -1 = unknown.
+  double face_height_px = 0.0;
+  double face_sharpness = -1.0;
   std::vector<float> body_embedding;  // empty when not computed
 };
 

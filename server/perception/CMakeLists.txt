@@ -22,7 +22,7 @@ target_compile_definitions(tether_perception PRIVATE
     TETHER_DEFAULT_MODELS_DIR="${TETHER_DEFAULT_MODELS_DIR}")
 
 tether_test(NAME perception_decoder_test
-  SRCS openpose_decoder_test.cc face_decoders_test.cc
+  SRCS openpose_decoder_test.cc face_decoders_test.cc image_util_test.cc
   DEPS tether_perception)
 tether_test(NAME perception_model_test
   SRCS face_detector_test.cc face_embedder_test.cc body_embedder_test.cc pose_estimator_test.cc

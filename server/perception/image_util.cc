@@ -52,4 +52,16 @@ cv::Mat LetterboxInto(const cv::Mat& image, cv::Size size, bool centre, Letterbo
   return out;
 }
 
+double Sharpness(const cv::Mat& bgr, const cv::Rect2f& box) {
+  const cv::Rect roi = cv::Rect(ClipToImage(box, bgr.size()));
+  if (roi.width < 2 || roi.height < 2) return 0.0;
+  cv::Mat grey, lap;
+  cv::cvtColor(bgr(roi), grey, cv::COLOR_BGR2GRAY);
+  cv::resize(grey, grey, cv::Size(112, 112), 0, 0, cv::INTER_AREA);
+  cv::Laplacian(grey, lap, CV_64F);
+  cv::Scalar mean, stddev;
+  cv::meanStdDev(lap, mean, stddev);
+  return stddev[0] * stddev[0];
+}
+
 }  // namespace tether::perception

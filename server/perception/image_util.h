@@ -32,6 +32,11 @@ struct Letterbox {
   }
 };
 
+// Sharpness of the face (or any region) under `box`: the variance of the
+// Laplacian of its grey image resized to 112x112 (the face crop's size, so
+// faces of any size compare). A blurred or out-of-focus face scores low.
+double Sharpness(const cv::Mat& bgr, const cv::Rect2f& box);
+
 // Resizes `image` to fit inside `size` with its aspect ratio kept and pads the
 // rest with zeros: at the top left, or centred when `centre` is true.
 cv::Mat LetterboxInto(const cv::Mat& image, cv::Size size, bool centre, Letterbox* box);

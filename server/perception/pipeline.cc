@@ -162,6 +162,7 @@ absl::StatusOr<PerceptionResult> PerceptionPipeline::Process(const cv::Mat& colo
   for (const Face& f : faces) {
     FaceObservation obs;
     obs.face = f;
+    obs.sharpness = Sharpness(colour, f.box);
     if (face_embedder_) {
       ASSIGN_OR_RETURN(obs.embedding, face_embedder_->Embed(colour, f.landmarks));
     }
@@ -317,7 +318,12 @@ PersonDetections ToPersonDetections(const PerceptionResult& result, absl::Time c
     const cv::Rect2f& b = person.pose.box;
     d.box_px = Eigen::Vector4d(b.x, b.y, b.width, b.height);
     d.score = person.pose.score;
-    if (person.face >= 0) d.face_embedding = result.faces[person.face].embedding;
+    if (person.face >= 0) {
+      const FaceObservation& face = result.faces[person.face];
+      d.face_embedding = face.embedding;
+      d.face_height_px = face.face.box.height;
+      d.face_sharpness = face.sharpness;
+    }
     d.body_embedding = person.body_embedding;
     out.people.push_back(std::move(d));
   }

@@ -52,6 +52,7 @@ struct StageLatency {
 struct FaceObservation {
   Face face;
   std::vector<float> embedding;  // L2-normalised; empty without a face embedder
+  double sharpness = 0.0;        // Sharpness() of the face box (image_util.h)
   int person = -1;               // index into PerceptionResult::people, or -1
 };
 

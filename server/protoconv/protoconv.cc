@@ -154,6 +154,8 @@ void ToRecord(const PersonDetections& m, v1::LogRecord* r) {
     p->set_score(person.score);
     p->mutable_face_embedding()->Add(person.face_embedding.begin(), person.face_embedding.end());
     p->mutable_body_embedding()->Add(person.body_embedding.begin(), person.body_embedding.end());
+    p->set_face_height_px(person.face_height_px);
+    p->set_face_sharpness(person.face_sharpness);
   }
 }
 
@@ -237,6 +239,9 @@ absl::StatusOr<Measurement> FromRecord(const v1::LogRecord& r) {
         person.score = p.score();
         person.face_embedding.assign(p.face_embedding().begin(), p.face_embedding().end());
         person.body_embedding.assign(p.body_embedding().begin(), p.body_embedding().end());
+        person.face_height_px = p.face_height_px();
+        // Recordings from before the field read 0: unknown, not blurred.
+        person.face_sharpness = p.face_sharpness() == 0.0 ? -1.0 : p.face_sharpness();
         m.people.push_back(std::move(person));
       }
       return m;

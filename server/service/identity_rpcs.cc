@@ -165,6 +165,19 @@ class EnrollmentSession final : public grpc::ServerWriteReactor<v1::EnrollmentPr
                           opt.min_person_height_px));
       return;
     }
+    // The photo checks (image_analysis.cc), where perception measured them.
+    if (p.face_height_px > 0.0 && p.face_height_px < opt.min_face_px) {
+      Say(v1::EnrollmentProgress::STAGE_LOOKING_FOR_FACE, 0.0,
+          absl::StrFormat("Come closer (the face is %.0f px high, %d needed)", p.face_height_px,
+                          opt.min_face_px));
+      return;
+    }
+    if (p.face_sharpness >= 0.0 && p.face_sharpness < opt.min_face_sharpness) {
+      Say(v1::EnrollmentProgress::STAGE_LOOKING_FOR_FACE, 0.0,
+          absl::StrFormat("Hold still: the face is blurred (sharpness %.1f, %.1f needed)",
+                          p.face_sharpness, opt.min_face_sharpness));
+      return;
+    }
     if (!face_.empty() && models::CosineSimilarity(p.face_embedding, face_[0]) < kSameFace) {
       face_.clear();  // someone else: start again
     }

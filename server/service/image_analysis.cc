@@ -6,6 +6,7 @@
 #include "absl/strings/str_format.h"
 #include "opencv2/imgcodecs.hpp"
 #include "opencv2/imgproc.hpp"
+#include "server/perception/image_util.h"
 
 namespace tether::service {
 namespace {
@@ -99,14 +100,7 @@ absl::StatusOr<EnrollmentTemplates> ImageAnalyser::EnrollmentFromImage(
   }
   // Sharpness: the variance of the Laplacian over the face (a blurred face
   // gives a template that matches nobody well).
-  const cv::Rect box = cv::Rect(face.box) & cv::Rect(0, 0, image->cols, image->rows);
-  cv::Mat grey, lap;
-  cv::cvtColor((*image)(box), grey, cv::COLOR_BGR2GRAY);
-  cv::resize(grey, grey, cv::Size(112, 112));
-  cv::Laplacian(grey, lap, CV_64F);
-  cv::Scalar mean, stddev;
-  cv::meanStdDev(lap, mean, stddev);
-  const double sharpness = stddev[0] * stddev[0];
+  const double sharpness = perception::Sharpness(*image, face.box);
   if (sharpness < quality.min_sharpness) {
     return absl::InvalidArgumentError(absl::StrFormat(
         "%s: the face is blurred (Laplacian variance %.1f, at least %.1f needed)", field,

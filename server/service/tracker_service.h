@@ -33,6 +33,8 @@ struct ServiceOptions {
   absl::Duration capture_spacing = absl::Milliseconds(200);
   absl::Duration enroll_timeout = absl::Seconds(60);
   double min_person_height_px = 120;  // a person this tall in the image is close enough
+  int min_face_px = 40;               // face box height, as for photos
+  double min_face_sharpness = 20.0;   // variance of the Laplacian at 112x112, as for photos
   std::string version = TETHER_VERSION;
   absl::Duration heartbeat = absl::Seconds(1);
 };

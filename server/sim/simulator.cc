@@ -27,6 +27,9 @@ void CalibrateForSimulator(config::TetherConfig* config) {
 
 namespace {
 
+constexpr double kFaceHeightM = 0.22;
+constexpr double kSimulatedFaceSharpness = 150.0;
+
 // Stream labels for DeriveSeed (the scene uses others, scenarios.cc).
 constexpr uint64_t kUwbNoiseStream = 0x5E450001;
 constexpr uint64_t kCameraNoiseStream = 0x5E450002;
@@ -566,6 +569,11 @@ PersonDetections Simulator::MakeDetections(absl::Time t, int64_t k) {
     if (nose_seen && to_cam.x() >= face_cos) {
       detection.face_embedding =
           NoisyEmbedding(identity.face, options_.face_noise_min, options_.face_noise_max);
+      // A face is about 0.22 m from chin to crown; the simulator renders no
+      // pixels, so its faces are sharp (a nominal sharpness well above the
+      // enrollment check's 20).
+      detection.face_height_px = intr.fy * kFaceHeightM / std::max(distance[i], 0.1);
+      detection.face_sharpness = kSimulatedFaceSharpness;
     }
     detection.body_embedding =
         NoisyEmbedding(identity.body, options_.body_noise_min, options_.body_noise_max);
