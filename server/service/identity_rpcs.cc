@@ -333,11 +333,7 @@ void TrackerService::OnDetections(const PersonDetections& detections) {
 
 grpc::ServerWriteReactor<v1::EnrollmentProgress>* TrackerService::EnrollOperator(
     grpc::CallbackServerContext* ctx, const v1::EnrollOperatorRequest* req) {
-  class Rejected final : public grpc::ServerWriteReactor<v1::EnrollmentProgress> {
-   public:
-    explicit Rejected(const grpc::Status& s) { Finish(s); }
-    void OnDone() override { delete this; }
-  };
+  using Rejected = RejectedWriter<v1::EnrollmentProgress>;
   auto id = identity::ParseOperatorName(req->name(), "name");
   if (!id.ok()) return new Rejected(ToGrpc(id.status()));
   if (!std::isfinite(req->timeout_s()) || req->timeout_s() < 0 || req->timeout_s() > 600) {
@@ -439,11 +435,7 @@ class UploadReader final : public grpc::ServerReadReactor<v1::UploadEnrollmentIm
 
 grpc::ServerReadReactor<v1::UploadEnrollmentImagesRequest>* TrackerService::UploadEnrollmentImages(
     grpc::CallbackServerContext* ctx, v1::Operator* resp) {
-  class Rejected final : public grpc::ServerReadReactor<v1::UploadEnrollmentImagesRequest> {
-   public:
-    explicit Rejected(const grpc::Status& s) { Finish(s); }
-    void OnDone() override { delete this; }
-  };
+  using Rejected = RejectedReader<v1::UploadEnrollmentImagesRequest>;
   if (images_ == nullptr) {
     return new Rejected(grpc::Status(grpc::StatusCode::FAILED_PRECONDITION,
                                      "perception is not configured on this server"));

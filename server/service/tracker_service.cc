@@ -36,14 +36,6 @@ size_t Utf8Length(const std::string& s) {
   return n;
 }
 
-// A stream refused before it started: finishes at once with `status`.
-template <typename T>
-class RejectedWriter final : public grpc::ServerWriteReactor<T> {
- public:
-  explicit RejectedWriter(const grpc::Status& status) { this->Finish(status); }
-  void OnDone() override { delete this; }
-};
-
 }  // namespace
 
 // ------------------------------------------------------------ Stream reactors

@@ -60,6 +60,18 @@ void ExpectSymmetricPsd(const Eigen::Matrix2d& P) {
   ASSERT_GT(es.eigenvalues().minCoeff(), 0.0);
 }
 
+// A run's measurements in capture order (an oracle with no latency).
+std::vector<Measurement> ByCaptureTime(const SimRun& run) {
+  std::vector<Measurement> out;
+  for (const auto& e : run.events) {
+    if (auto m = AsMeasurement(e)) out.push_back(*m);
+  }
+  std::stable_sort(out.begin(), out.end(), [](const Measurement& a, const Measurement& b) {
+    return CaptureTime(a) < CaptureTime(b);
+  });
+  return out;
+}
+
 // Feeds a run in arrival order and returns every target estimate.
 std::vector<TargetEstimate> Track(Tracker* tracker, const SimRun& run) {
   std::vector<TargetEstimate> out;
@@ -81,14 +93,7 @@ TEST(TrackerTest, LateFramesReRunToTheSameStateAsInOrderProcessing) {
   auto c = ScenarioConfig("default", 20);
   SimRun run = Simulate(c);
   // A: every measurement in capture order (an oracle with no latency).
-  std::vector<Measurement> by_capture;
-  for (const auto& e : run.events) {
-    if (auto m = AsMeasurement(e)) by_capture.push_back(*m);
-  }
-  std::stable_sort(by_capture.begin(), by_capture.end(),
-                   [](const Measurement& a, const Measurement& b) {
-                     return CaptureTime(a) < CaptureTime(b);
-                   });
+  const std::vector<Measurement> by_capture = ByCaptureTime(run);
   Tracker in_order(c);
   SetSimTarget(&in_order, *run.sim);
   for (const auto& m : by_capture) in_order.Process(m);
@@ -112,14 +117,7 @@ TEST(TrackerTest, LateFramesReRunToTheSameStateAsInOrderProcessing) {
 TEST(TrackerTest, RevisionsEqualTheInOrderEstimates) {
   auto c = ScenarioConfig("straight_walk", 10);
   SimRun run = Simulate(c);
-  std::vector<Measurement> by_capture;
-  for (const auto& e : run.events) {
-    if (auto m = AsMeasurement(e)) by_capture.push_back(*m);
-  }
-  std::stable_sort(by_capture.begin(), by_capture.end(),
-                   [](const Measurement& a, const Measurement& b) {
-                     return CaptureTime(a) < CaptureTime(b);
-                   });
+  const std::vector<Measurement> by_capture = ByCaptureTime(run);
   Tracker in_order(c);
   SetSimTarget(&in_order, *run.sim);
   std::map<absl::Time, TargetEstimate> oracle;
