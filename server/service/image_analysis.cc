@@ -6,7 +6,6 @@
 #include "absl/strings/str_format.h"
 #include "opencv2/imgcodecs.hpp"
 #include "opencv2/imgproc.hpp"
-#include "server/perception/image_util.h"
 
 namespace tether::service {
 namespace {
@@ -49,6 +48,12 @@ absl::StatusOr<ImageFindings> ImageAnalyser::Analyse(const std::string& bytes,
                                                      const std::string& field) {
   auto image = Decode(bytes, field);
   if (!image.ok()) return image.status();
+  return AnalyseImage(*image, field);
+}
+
+absl::StatusOr<ImageFindings> ImageAnalyser::AnalyseImage(const cv::Mat& bgr,
+                                                          const std::string& field) {
+  const cv::Mat* image = &bgr;  // decoded by the caller
   absl::MutexLock lock(&mu_);
   auto result = pipeline_->Process(*image);
   if (!result.ok()) {
@@ -62,7 +67,7 @@ absl::StatusOr<ImageFindings> ImageAnalyser::Analyse(const std::string& bytes,
     out.people.push_back({p.pose.box, p.body_embedding, p.face});
   }
   for (const auto& f : result->faces) {
-    out.faces.push_back({f.face.box, f.embedding, f.person});
+    out.faces.push_back({f.face.box, f.embedding, f.person, f.sharpness});
   }
   // A face the pose stage missed still has a body below it: describe it by
   // the face's proportions, so a portrait can enroll a body view too.
@@ -82,7 +87,7 @@ absl::StatusOr<EnrollmentTemplates> ImageAnalyser::EnrollmentFromImage(
     const std::string& bytes, const std::string& field, const EnrollmentQuality& quality) {
   auto image = Decode(bytes, field);
   if (!image.ok()) return image.status();
-  auto findings = Analyse(bytes, field);
+  auto findings = AnalyseImage(*image, field);
   if (!findings.ok()) return findings.status();
   if (findings->faces.empty()) {
     return absl::InvalidArgumentError(absl::StrCat(field, ": no face found"));
@@ -98,9 +103,9 @@ absl::StatusOr<EnrollmentTemplates> ImageAnalyser::EnrollmentFromImage(
         "%s: the face is %.0f px high, at least %d px needed", field, face.box.height,
         quality.min_face_px));
   }
-  // Sharpness: the variance of the Laplacian over the face (a blurred face
-  // gives a template that matches nobody well).
-  const double sharpness = perception::Sharpness(*image, face.box);
+  // Sharpness (perception measured it: the variance of the Laplacian over
+  // the face): a blurred face gives a template that matches nobody well.
+  const double sharpness = face.sharpness;
   if (sharpness < quality.min_sharpness) {
     return absl::InvalidArgumentError(absl::StrFormat(
         "%s: the face is blurred (Laplacian variance %.1f, at least %.1f needed)", field,

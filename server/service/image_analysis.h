@@ -18,6 +18,7 @@ struct FoundFace {
   cv::Rect2f box;
   std::vector<float> embedding;  // empty without a face embedder
   int person = -1;               // index into ImageFindings::people, or -1
+  double sharpness = 0.0;        // perception::Sharpness of the face box
 };
 struct FoundPerson {
   cv::Rect2f box;
@@ -59,6 +60,7 @@ class ImageAnalyser {
 
  private:
   absl::StatusOr<cv::Mat> Decode(const std::string& bytes, const std::string& field) const;
+  absl::StatusOr<ImageFindings> AnalyseImage(const cv::Mat& bgr, const std::string& field);
   // Body box for a face without a pose person: the face's proportions
   // (shoulders three face widths, down to seven face heights).
   static cv::Rect2f BodyBoxFromFace(const cv::Rect2f& face, const cv::Size& image);
