@@ -10,6 +10,7 @@
 #include "absl/strings/str_join.h"
 #include "server/identity/identity_scorer.h"
 #include "server/models/similarity.h"
+#include "server/perception/types.h"
 #include "server/service/status_util.h"
 #include "server/service/tracker_service.h"
 
@@ -50,10 +51,11 @@ constexpr const char* kViewNames[] = {"front", "left side", "back", "right side"
 View ViewOf(const PersonDetection& d) {
   bool face = false;
   int left = 0, right = 0;
+  using namespace perception;  // the COCO-18 part numbers
   for (const Keypoint& k : d.keypoints) {
-    face = face || k.part == 0 || k.part == 14 || k.part == 15;  // nose, eyes (COCO-18)
-    if (k.part == 2 || k.part == 3 || k.part == 8) ++right;
-    if (k.part == 5 || k.part == 6 || k.part == 11) ++left;
+    face = face || k.part == kNose || k.part == kREye || k.part == kLEye;
+    if (k.part == kRShoulder || k.part == kRElbow || k.part == kRHip) ++right;
+    if (k.part == kLShoulder || k.part == kLElbow || k.part == kLHip) ++left;
   }
   if (left == 0 && right > 0) return View::kRight;  // the subject's right side faces us
   if (right == 0 && left > 0) return View::kLeft;

@@ -60,7 +60,7 @@ void ImmFilter::Predict(double dt_s) {
 }
 
 template <typename UpdateFn>
-absl::StatusOr<UpdateResult> ImmFilter::UpdateModes(double gate, UpdateFn update) {
+absl::StatusOr<UpdateResult> ImmFilter::UpdateModes(UpdateFn update) {
   const size_t n = modes_.size();
   std::vector<CvFilter> updated = filters_;
   std::vector<double> log_l(n, 0.0);
@@ -85,7 +85,6 @@ absl::StatusOr<UpdateResult> ImmFilter::UpdateModes(double gate, UpdateFn update
   Combine();
   UpdateResult result;
   result.applied = true;
-  (void)gate;
   return result;
 }
 
@@ -94,7 +93,7 @@ absl::StatusOr<UpdateResult> ImmFilter::UpdatePosition(const Eigen::Vector2d& z,
   auto nis = PositionNis(z, R);
   if (!nis.ok()) return nis.status();
   if (!(*nis <= gate)) return UpdateResult{*nis, 2, 0.0, false};
-  auto r = UpdateModes(gate, [&](CvFilter& f) {
+  auto r = UpdateModes([&](CvFilter& f) {
     return f.UpdatePosition(z, R, std::numeric_limits<double>::infinity());
   });
   if (r.ok()) {
@@ -111,7 +110,7 @@ absl::StatusOr<UpdateResult> ImmFilter::UpdateRanges(const std::vector<Eigen::Ve
   if (!nis.ok()) return nis.status();
   const int dof = static_cast<int>(ranges.size());
   if (!(*nis <= gate)) return UpdateResult{*nis, dof, 0.0, false};
-  auto r = UpdateModes(gate, [&](CvFilter& f) {
+  auto r = UpdateModes([&](CvFilter& f) {
     return f.UpdateRanges(anchors_O, ranges, R, std::numeric_limits<double>::infinity());
   });
   if (r.ok()) {

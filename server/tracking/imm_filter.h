@@ -51,7 +51,7 @@ class ImmFilter {
 
  private:
   template <typename UpdateFn>
-  absl::StatusOr<UpdateResult> UpdateModes(double gate, UpdateFn update);
+  absl::StatusOr<UpdateResult> UpdateModes(UpdateFn update);
   void Combine();
 
   std::vector<MotionMode> modes_;
