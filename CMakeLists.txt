@@ -8,6 +8,7 @@ set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 
 option(TETHER_WERROR "Treat compiler warnings as errors (on in CI)" OFF)
 option(TETHER_BUILD_BENCHMARKS "Build Google Benchmark targets" ON)
+option(TETHER_FUZZERS "Build the libFuzzer targets (needs clang: preset fuzz)" OFF)
 
 list(APPEND CMAKE_MODULE_PATH ${CMAKE_CURRENT_SOURCE_DIR}/cmake)
 include(TetherHelpers)
@@ -35,7 +36,9 @@ include(GoogleTest)
 set(TETHER_DEFAULT_ASSETS_DIR "${CMAKE_CURRENT_SOURCE_DIR}/../shared/assets"
     CACHE PATH "Default location of the shared test assets")
 
-foreach(dir proto server clients/python tests)
+# clients/conformance last: it runs every client's conformance runner.
+foreach(dir proto server clients/python clients/typescript clients/go clients/dashboard tests
+            clients/conformance)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/CMakeLists.txt)
     add_subdirectory(${dir})
   endif()
