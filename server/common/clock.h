@@ -2,6 +2,8 @@
 // Time sources. Everything that needs "now" takes a ClockInterface so tests and
 // replay can run on a fake clock. Thread-safe.
 
+#include <cstdint>
+
 #include "absl/synchronization/mutex.h"
 #include "absl/time/clock.h"
 #include "absl/time/time.h"
@@ -20,6 +22,20 @@ class RealClock final : public ClockInterface {
  public:
   absl::Time Now() const override { return absl::Now(); }
   static RealClock* Get();
+};
+
+// Wall-clock time that never jumps: the wall clock read once at construction,
+// advanced by the monotonic (steady) clock. Sensor drivers stamp with it, so
+// an NTP step or a manual clock change cannot reorder measurements.
+class MonotonicWallClock final : public ClockInterface {
+ public:
+  MonotonicWallClock();
+  absl::Time Now() const override;
+  static MonotonicWallClock* Get();
+
+ private:
+  const absl::Time wall_start_;
+  const int64_t steady_start_ns_;
 };
 
 // A clock that moves only when told to. Thread-safe.

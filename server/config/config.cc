@@ -286,6 +286,25 @@ Handler Integer(Context& ctx, Int* out, Range range = Range::Any()) {
   };
 }
 
+// A serial baud rate termios can set (server/drivers/serial_port.cc).
+Handler StandardBaud(Context& ctx, int* out) {
+  return [&ctx, out](const YAML::Node& node, const std::string& path) {
+    static constexpr int kRates[] = {1200,  2400,   4800,   9600,   19200, 38400,
+                                     57600, 115200, 230400, 460800, 921600};
+    int v = 0;
+    if (!ReadInteger(ctx, node, path, &v)) return;
+    for (int rate : kRates) {
+      if (rate == v) {
+        *out = v;
+        return;
+      }
+    }
+    ctx.Add(node.Mark(), path,
+            absl::StrCat("must be a standard rate (1200, 2400, 4800, 9600, 19200, 38400, 57600, "
+                         "115200, 230400, 460800, 921600), got ", v));
+  };
+}
+
 Handler String(Context& ctx, std::string* out, bool allow_empty) {
   return [&ctx, out, allow_empty](const YAML::Node& node, const std::string& path) {
     if (node.IsNull() && allow_empty) {
@@ -741,7 +760,15 @@ void ReadRoot(Context& ctx, const YAML::Node& root, TetherConfig* out) {
         [&](const YAML::Node& n, const std::string& p) {
           ReadMap(ctx, n, p,
                   {{"device", String(ctx, &out->serial.device, false)},
-                   {"baud", Integer(ctx, &out->serial.baud, Range::AtLeast(1))}});
+                   {"baud", StandardBaud(ctx, &out->serial.baud)},
+                   {"protocol", Enum(ctx, &out->serial.protocol,
+                                     {{"csv", SerialProtocol::kCsv},
+                                      {"pans", SerialProtocol::kPans}})},
+                   {"latency_ms", DurationIn(ctx, &out->serial.latency, absl::Milliseconds(1),
+                                             Range::Closed(0, 10000))},
+                   {"stall_timeout_ms", DurationIn(ctx, &out->serial.stall_timeout,
+                                                   absl::Milliseconds(1),
+                                                   Range::Closed(10, 60000))}});
         }},
        {"uwb", [&](const YAML::Node& n, const std::string& p) { ReadUwb(ctx, n, p, &out->uwb); }},
        {"camera",

@@ -49,9 +49,18 @@ struct FusionConfig {
 };
 
 // The UWB board's serial port (source: serial).
+enum class SerialProtocol {
+  kCsv,   // the paper's set-up: "sequence,d1,d2[,fp1,rx1,fp2,rx2]" per cycle
+  kPans,  // DWM1001 PANS firmware: UART shell, `lec` output
+};
 struct SerialConfig {
   std::string device = "/dev/ttyACM0";
-  int baud = 115200;
+  int baud = 115200;  // a standard rate, 1200-921600
+  SerialProtocol protocol = SerialProtocol::kCsv;
+  // Capture = host monotonic receipt time - latency (docs/sensors.md).
+  absl::Duration latency = absl::ZeroDuration();
+  // No cycle for this long: the sensor is "degraded".
+  absl::Duration stall_timeout = absl::Seconds(1);
 };
 
 // The camera's mounting pose as written in the configuration file: where the

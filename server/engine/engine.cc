@@ -153,10 +153,6 @@ void Engine::Dispatch(const std::variant<Measurement, TargetChange>& input, absl
     if (tracker_) {
       tracker_->SetTarget(change->operator_name, change->face_templates, change->body_templates);
     }
-    {
-      absl::MutexLock lock(&mu_);
-      target_ = change->operator_name;
-    }
     if (writer_) {
       v1::LogRecord r;
       *r.mutable_time() = protoconv::ToProto(now);
@@ -195,6 +191,10 @@ void Engine::Dispatch(const std::variant<Measurement, TargetChange>& input, absl
   } else {
     out = pipeline_.Process(m);
   }
+  Publish(std::move(out));
+}
+
+void Engine::Publish(PipelineOutput out) {
   if (out.target) {
     ++estimates_;
     if (writer_) {
@@ -238,6 +238,11 @@ void Engine::PublishSnapshot() {
   }
   s.sensors.push_back({"uwb", uwb, Rate(&uwb_times_)});
   s.sensors.push_back({"camera", camera, Rate(&camera_times_)});
+  for (SourceSensorHealth& h : source_->SensorHealth()) {
+    for (SensorStatusSnapshot& sensor : s.sensors) {
+      if (sensor.id == h.id) sensor.driver = std::move(h);
+    }
+  }
   s.estimates = estimates_;
   s.finished = finished_.HasBeenNotified();
   absl::MutexLock lock(&mu_);
@@ -284,6 +289,12 @@ void Engine::Run() {
       if (auto* truth = std::get_if<GroundTruth>(&e.payload)) {
         if (writer_) Record(protoconv::ToRecord(*truth));
       } else if (auto* change = std::get_if<TargetChange>(&e.payload)) {
+        // A change from the source (a recording, the simulated scene); the
+        // clients' own changes set target_ when they are made (SetTarget).
+        {
+          absl::MutexLock lock(&mu_);
+          target_ = change->operator_name;
+        }
         Dispatch(*change, e.available_time);
       } else if (source_->in_dispatch_order()) {
         Dispatch(std::get<Measurement>(e.payload), e.available_time);
@@ -299,6 +310,12 @@ void Engine::Run() {
       queue_.Drain(&ready);
     }
     for (Measurement& m : ready) Dispatch(m, source_now_);
+    if (options_.idle_updates && tracker_ && more) {
+      // Capture times up to now minus the latency window have all arrived.
+      PipelineOutput idle;
+      idle.target = tracker_->Idle(source_now_ - source_->max_latency());
+      if (idle.target) Publish(std::move(idle));
+    }
 
     if (source_now_ - last_tick >= kTickPeriod) {
       last_tick = source_now_;

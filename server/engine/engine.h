@@ -13,6 +13,7 @@
 #include <atomic>
 #include <deque>
 #include <memory>
+#include <optional>
 #include <string>
 #include <thread>
 #include <vector>
@@ -48,6 +49,9 @@ struct SensorStatusSnapshot {
   std::string id;
   SensorCounters counters;
   double rate_hz = 0.0;
+  // The driver's own view (live sources): its state wins over the one
+  // inferred from measurement times, and its errors add to the counters'.
+  std::optional<SourceSensorHealth> driver;
 };
 
 struct EngineStatus {
@@ -73,6 +77,9 @@ struct EngineOptions {
   // The source's clock is the wall clock (a live simulator started "now"):
   // its events are due at their own timestamps, not relative to Start().
   bool source_is_wall_clock = false;
+  // Live sensors: when they fall silent, publish the predicted target (its
+  // state coasting, then lost) every 100 ms instead of nothing.
+  bool idle_updates = false;
 };
 
 class Engine {
@@ -115,6 +122,8 @@ class Engine {
   void Run();
   // Runs the pipeline on one measurement (or applies a target change).
   void Dispatch(const std::variant<Measurement, TargetChange>& input, absl::Time now);
+  // Records and hands an output to the observers.
+  void Publish(PipelineOutput out);
   void Record(const v1::LogRecord& record);
   void PublishSnapshot();
 

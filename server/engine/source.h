@@ -10,6 +10,7 @@
 
 #include "absl/status/statusor.h"
 #include "absl/time/time.h"
+#include "server/common/clock.h"
 #include "server/config/config.h"
 #include "server/measurements/measurements.h"
 
@@ -28,7 +29,17 @@ struct SourceEvent {
   std::variant<Measurement, GroundTruth, TargetChange> payload;
 };
 
-// Polled by the engine thread only: thread-compatible.
+// What a source's drivers know about one sensor (a live source only).
+struct SourceSensorHealth {
+  enum class State { kStreaming, kDegraded, kDisconnected };
+  std::string id;  // "uwb", "camera"
+  State state = State::kDisconnected;
+  double rate_hz = 0.0;  // as the driver receives it
+  uint64_t errors = 0;   // parse and device errors (rejected lines, failed frames)
+  std::string detail;    // e.g. "reconnected 2 times; last error: byte 812: ..."
+};
+
+// Polled by the engine thread only: thread-compatible, except SensorHealth().
 class SourceInterface {
  public:
   virtual ~SourceInterface() = default;
@@ -47,11 +58,19 @@ class SourceInterface {
   virtual std::string recorded_source() const { return ""; }
   // The operator a simulated scene follows from the start, with templates.
   virtual std::optional<TargetChange> SimulatedOperator() const { return std::nullopt; }
+  // The drivers' view of their sensors; empty for the simulator and replay.
+  // Thread-safe (called from the engine thread for the status snapshot).
+  virtual std::vector<SourceSensorHealth> SensorHealth() const { return {}; }
 };
 
 // The built-in simulator (server/sim) as a source.
 absl::StatusOr<std::unique_ptr<SourceInterface>> MakeSimulatorSource(
     const config::TetherConfig& config, absl::Time start_time);
+
+// The robot's own sensors (source: serial): the UWB board on its serial port,
+// stamped with `clock` (MonotonicWallClock in tetherd). Starts the drivers.
+absl::StatusOr<std::unique_ptr<SourceInterface>> MakeLiveSource(const config::TetherConfig& config,
+                                                                ClockInterface* clock);
 
 // A recording (server/recording) as a source: its inputs, target changes and
 // ground truth in file order.

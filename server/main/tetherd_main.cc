@@ -85,6 +85,7 @@ int Main(int argc, char** argv) {
   std::unique_ptr<SourceInterface> source;
   std::optional<TargetChange> sim_operator;
   bool simulated = false;
+  bool live = false;  // source: serial
   double speed = 1.0;
   if (const std::string replay = absl::GetFlag(FLAGS_replay); !replay.empty()) {
     auto s = MakeReplaySource(replay);
@@ -110,15 +111,22 @@ int Main(int argc, char** argv) {
     source = std::move(*s);
     if (source->recorded_source() == "simulator") sim::CalibrateForSimulator(&config);
   } else {
-    return Fail("source: serial sensors are not available in this build yet");
+    // The robot's sensors, stamped with a clock that never jumps.
+    auto s = MakeLiveSource(config, MonotonicWallClock::Get());
+    if (!s.ok()) return Fail(std::string(s.status().message()));
+    source = std::move(*s);
+    live = true;
   }
 
   EngineOptions options;
   options.record_path = absl::GetFlag(FLAGS_record);
   options.config_yaml = config_yaml;
   options.speed = speed;
-  options.source_is_wall_clock = simulated && speed == 1.0;
-  auto engine = Engine::Create(config, std::move(source), options);
+  options.source_is_wall_clock = (simulated && speed == 1.0) || live;
+  options.idle_updates = live;
+  auto engine = Engine::Create(config, std::move(source), options,
+                               live ? static_cast<ClockInterface*>(MonotonicWallClock::Get())
+                                    : RealClock::Get());
   if (!engine.ok()) return Fail(std::string(engine.status().message()));
 
   // The operator store: the SQLite file named by `database`, else in memory.

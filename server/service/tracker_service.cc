@@ -515,6 +515,13 @@ class OdometryReader final : public grpc::ServerReadReactor<v1::OdometrySample> 
 };
 
 v1::SensorStatus::State SensorState(const SensorStatusSnapshot& s, absl::Time now) {
+  if (s.driver) {
+    switch (s.driver->state) {
+      case SourceSensorHealth::State::kDisconnected: return v1::SensorStatus::STATE_DISCONNECTED;
+      case SourceSensorHealth::State::kDegraded: return v1::SensorStatus::STATE_DEGRADED;
+      case SourceSensorHealth::State::kStreaming: break;  // and the measurements reach us?
+    }
+  }
   if (!s.counters.last_capture_time || now - *s.counters.last_capture_time > absl::Seconds(3)) {
     return v1::SensorStatus::STATE_DISCONNECTED;
   }
@@ -543,14 +550,17 @@ grpc::ServerUnaryReactor* TrackerService::GetSystemStatus(grpc::CallbackServerCo
     p->set_state(SensorState(s, now));
     p->set_rate_hz(p->state() == v1::SensorStatus::STATE_DISCONNECTED ? 0.0 : s.rate_hz);
     p->set_measurements(s.counters.measurements);
-    p->set_errors(s.counters.errors);
+    p->set_errors(s.counters.errors + (s.driver ? s.driver->errors : 0));
     p->set_rejected(s.counters.rejected);
     if (s.counters.last_capture_time) {
       *p->mutable_last_measurement_time() = protoconv::ToProto(*s.counters.last_capture_time);
     }
+    std::string detail = s.driver ? s.driver->detail : "";
     if (s.counters.obstructed > 0) {
-      p->set_detail(absl::StrCat(s.counters.obstructed, " obstructed ranges"));
+      absl::StrAppend(&detail, detail.empty() ? "" : "; ", s.counters.obstructed,
+                      " obstructed ranges");
     }
+    p->set_detail(detail);
   }
   resp->set_fusion_rejections(status.fusion_rejections);
   resp->set_gated_uwb(status.gated_uwb);

@@ -70,12 +70,18 @@ Tracker::Tracker(const config::TetherConfig& config)
 void Tracker::SetTarget(const std::string& operator_name,
                         std::vector<std::vector<float>> face_templates,
                         std::vector<std::vector<float>> body_templates) {
+  const bool same_target = operator_name == target_;
   target_ = operator_name;
   face_templates_ = std::move(face_templates);
   body_templates_ = std::move(body_templates);
   for (auto& t : face_templates_) Normalise(&t);
   for (auto& t : body_templates_) Normalise(&t);
+  // Setting the followed operator again (a client that re-sends its choice)
+  // keeps their track: only the templates may have changed.
+  if (same_target) return;
   state_.operator_track = 0;
+  // A new operator is searched for, not "lost": nothing was tracked for them.
+  state_.follower = operator_name.empty() ? TargetState::kNoTarget : TargetState::kSearching;
   state_.switch_candidate = 0;
   state_.switch_count = 0;
   state_.reacquiring = false;
@@ -170,6 +176,23 @@ TrackerOutput Tracker::Process(const Measurement& m) {
     history_.pop_front();
   }
   return out;
+}
+
+std::optional<TargetEstimate> Tracker::Idle(absl::Time t) {
+  if (target_.empty() || !state_.newest || t - *state_.newest < kIdlePeriod ||
+      (last_idle_ && t - *last_idle_ < kIdlePeriod && *last_idle_ > *state_.newest)) {
+    return std::nullopt;
+  }
+  last_idle_ = t;
+  // Predict and age a copy: the real state moves only with measurements.
+  const State saved = state_;
+  PredictAll(t);
+  std::vector<TrackEstimate> ignored;
+  Lifecycle(t, &ignored);
+  UpdateFollower(t);
+  TargetEstimate e = MakeTarget(t);
+  state_ = saved;
+  return e;
 }
 
 bool Tracker::UwbFresh(absl::Time t) const {

@@ -83,10 +83,16 @@ class Tracker {
   void SetGallery(identity::Gallery gallery) { gallery_ = std::move(gallery); }
 
   TrackerOutput Process(const Measurement& m);
+  // When the sensors fall silent (nothing processed for 100 ms before `t`):
+  // the followed operator's estimate predicted to `t`, in the state that
+  // silence gives (coasting, then lost), at most every 100 ms. Changes no
+  // track: a measurement that arrives later is applied as if Idle had not run.
+  std::optional<TargetEstimate> Idle(absl::Time t);
 
   // Live tracks in R at the newest processed time.
   std::vector<TrackEstimate> Tracks() const;
   const TrackerCounters& counters() const { return state_.counters; }
+  static constexpr absl::Duration kIdlePeriod = absl::Milliseconds(100);
 
  private:
   struct Track {
@@ -154,6 +160,7 @@ class Tracker {
   std::deque<HistoryEntry> history_;
   // What was published: never rolled back by a re-run.
   uint64_t sequence_ = 0;
+  std::optional<absl::Time> last_idle_;  // Idle()'s newest estimate
   TargetState emitted_ = TargetState::kNoTarget;
   bool emitted_any_ = false;
   std::map<absl::Time, Odometry> odometry_;  // robot poses by capture time

@@ -302,3 +302,86 @@ TEST(TrackerTest, AStandingPersonStaysStillWhileTheRobotTurns) {
 
 }  // namespace
 }  // namespace tether::tracking
+
+namespace tether::tracking {
+namespace {
+
+TEST(TrackerIdleTest, SilentSensorsCoastThenLoseTheTargetAndMeasurementsResume) {
+  auto c = ScenarioConfig("default", 10);
+  SimRun run = Simulate(c);
+  Tracker tracker(c);
+  SetSimTarget(&tracker, *run.sim);
+  // The first 5 s, then silence.
+  const absl::Time cut = absl::FromUnixSeconds(1700000000) + absl::Seconds(5);
+  std::vector<Measurement> after;
+  std::optional<TargetEstimate> last;
+  for (const auto& m : ByCaptureTime(run)) {
+    if (CaptureTime(m) < cut) {
+      auto o = tracker.Process(m);
+      if (o.target) last = o.target;
+    } else {
+      after.push_back(m);
+    }
+  }
+  ASSERT_TRUE(last && last->position);
+  const uint64_t sequence = last->sequence;
+  const std::vector<TrackEstimate> tracks = tracker.Tracks();
+
+  // Within the idle period nothing is published; past the freshness windows
+  // (camera 400 ms) the prediction coasts.
+  EXPECT_FALSE(tracker.Idle(last->measurement_time + absl::Milliseconds(50)));
+  auto coasting = tracker.Idle(last->measurement_time + absl::Milliseconds(600));
+  ASSERT_TRUE(coasting);
+  EXPECT_EQ(coasting->state, TargetState::kCoasting);
+  EXPECT_TRUE(coasting->state_changed);
+  EXPECT_EQ(coasting->sequence, sequence + 1);
+  ASSERT_TRUE(coasting->position);
+  // The prediction's covariance grows with the silence.
+  EXPECT_GT(coasting->position->cov.trace(), last->position->cov.trace());
+  EXPECT_FALSE(tracker.Idle(last->measurement_time + absl::Milliseconds(650)))
+      << "at most one idle estimate per 100 ms";
+  auto lost = tracker.Idle(last->measurement_time + c.tracking.lost_after + absl::Seconds(1));
+  ASSERT_TRUE(lost);
+  EXPECT_EQ(lost->state, TargetState::kLost);
+  EXPECT_FALSE(lost->position) << "a lost target has no estimate";
+  // Idle changed no track.
+  ASSERT_EQ(tracker.Tracks().size(), tracks.size());
+  EXPECT_EQ(tracker.Tracks()[0].position.mean, tracks[0].position.mean);
+
+  // Measurements resume (from the cut: as if the sensors had paused) and the
+  // target is followed again.
+  std::optional<TargetEstimate> resumed;
+  for (const auto& m : after) {
+    auto o = tracker.Process(m);
+    if (o.target) resumed = o.target;
+  }
+  ASSERT_TRUE(resumed);
+  EXPECT_NE(resumed->state, TargetState::kLost);
+  EXPECT_NE(resumed->state, TargetState::kCoasting);
+}
+
+TEST(TrackerIdleTest, SettingTheSameTargetAgainKeepsItsTrack) {
+  auto c = ScenarioConfig("default", 5);
+  SimRun run = Simulate(c);
+  Tracker tracker(c);
+  SetSimTarget(&tracker, *run.sim);
+  std::vector<TargetEstimate> before = Track(&tracker, run);
+  ASSERT_FALSE(before.empty());
+  ASSERT_EQ(before.back().state, TargetState::kTracking);
+  SetSimTarget(&tracker, *run.sim);  // a client re-sends its choice
+  // One more UWB cycle: the state is still tracking, not lost or searching.
+  for (auto it = run.events.rbegin(); it != run.events.rend(); ++it) {
+    if (auto m = AsMeasurement(*it); m && std::holds_alternative<UwbRanging>(*m)) {
+      UwbRanging r = std::get<UwbRanging>(*m);
+      r.capture_time += absl::Milliseconds(20);
+      auto o = tracker.Process(r);
+      ASSERT_TRUE(o.target);
+      EXPECT_NE(o.target->state, TargetState::kLost);
+      EXPECT_NE(o.target->state, TargetState::kSearching);
+      break;
+    }
+  }
+}
+
+}  // namespace
+}  // namespace tether::tracking
