@@ -42,3 +42,37 @@ add_custom_command(
   VERBATIM)
 
 add_custom_target(python_stubs ALL DEPENDS ${outputs})
+
+# The client's own tests (pytest, clients/python/tests): the CLI as
+# subprocesses, reconnection across a tetherd restart, deadlines, and TLS and
+# bearer tokens against a small Python gRPC server. Needs tetherd (added
+# before this directory) and /usr/bin/python3 with grpc, protobuf and pytest.
+#   ctest --test-dir build -R python_client --output-on-failure
+set(TETHER_TEST_PYTHON /usr/bin/python3 CACHE FILEPATH
+    "Python with grpcio, protobuf and pytest for the integration tests")
+if(NOT TARGET tetherd)
+  message(STATUS "python_client tests: skipped (no tetherd target)")
+  return()
+endif()
+execute_process(
+  COMMAND ${TETHER_TEST_PYTHON} -c "import grpc, google.protobuf, pytest"
+  RESULT_VARIABLE python_client_ok OUTPUT_QUIET ERROR_QUIET)
+if(NOT python_client_ok EQUAL 0)
+  message(WARNING "python_client tests: skipped (${TETHER_TEST_PYTHON} lacks grpc, protobuf or "
+                  "pytest; Debian: python3-grpcio python3-protobuf python3-pytest)")
+  return()
+endif()
+
+add_test(NAME python_client
+  COMMAND ${TETHER_TEST_PYTHON} -m pytest -q -p no:cacheprovider ${CMAKE_CURRENT_SOURCE_DIR}/tests
+  WORKING_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR})
+set_tests_properties(python_client PROPERTIES
+  ENVIRONMENT
+    "PYTHONPATH=${TETHER_PYTHON_STUBS_DIR}:${CMAKE_CURRENT_SOURCE_DIR};PYTHONDONTWRITEBYTECODE=1;TETHERD=$<TARGET_FILE:tetherd>;TETHER_SOURCE_DIR=${PROJECT_SOURCE_DIR};TETHER_DEFAULT_ASSETS_DIR=${TETHER_DEFAULT_ASSETS_DIR}"
+  # tests/CMakeLists.txt defines the fixture (it brings the stubs up to date);
+  # ctest resolves fixtures when it runs, so the later add_subdirectory is fine.
+  FIXTURES_REQUIRED tether_python_stubs
+  TIMEOUT 180
+  # It restarts tetherd and times reconnections: keep other tests off the cores.
+  RUN_SERIAL TRUE
+  LABELS clients)

@@ -6,7 +6,8 @@ found.
 """
 
 from ._stubs import recording_pb2, tracker_pb2, types_pb2  # noqa: F401
-from .client import Stream, TetherClient, operator_name  # noqa: F401
+from .channel import make_channel, tls_credentials  # noqa: F401
+from .client import TetherClient, operator_name  # noqa: F401
 from .errors import (  # noqa: F401
     AlreadyExists,
     Cancelled,
@@ -14,16 +15,22 @@ from .errors import (  # noqa: F401
     FailedPrecondition,
     InvalidArgument,
     NotFound,
+    PermissionDenied,
     ResourceExhausted,
     TetherError,
+    Unauthenticated,
     Unavailable,
     Unimplemented,
+    error_class,
 )
 from .recording import read_recording  # noqa: F401
+from .stream import Backoff, ReconnectingStream, Stream  # noqa: F401
 
 __all__ = [
-    "TetherClient", "Stream", "operator_name", "read_recording",
+    "TetherClient", "Stream", "ReconnectingStream", "Backoff", "operator_name",
+    "make_channel", "tls_credentials", "read_recording",
     "TetherError", "InvalidArgument", "NotFound", "AlreadyExists", "FailedPrecondition",
     "ResourceExhausted", "Unavailable", "DeadlineExceeded", "Unimplemented", "Cancelled",
+    "Unauthenticated", "PermissionDenied", "error_class",
     "tracker_pb2", "types_pb2", "recording_pb2",
 ]

@@ -55,6 +55,14 @@ class Cancelled(TetherError):
     """The call was cancelled."""
 
 
+class Unauthenticated(TetherError):
+    """No valid credentials (e.g. a missing or wrong bearer token)."""
+
+
+class PermissionDenied(TetherError):
+    """The credentials are valid but do not allow this call."""
+
+
 _BY_CODE = {
     grpc.StatusCode.INVALID_ARGUMENT: InvalidArgument,
     grpc.StatusCode.NOT_FOUND: NotFound,
@@ -65,7 +73,16 @@ _BY_CODE = {
     grpc.StatusCode.DEADLINE_EXCEEDED: DeadlineExceeded,
     grpc.StatusCode.UNIMPLEMENTED: Unimplemented,
     grpc.StatusCode.CANCELLED: Cancelled,
+    grpc.StatusCode.UNAUTHENTICATED: Unauthenticated,
+    grpc.StatusCode.PERMISSION_DENIED: PermissionDenied,
 }
+
+
+def error_class(code):
+    """The TetherError subclass raised for a grpc.StatusCode (or its name)."""
+    if isinstance(code, str):
+        code = grpc.StatusCode[code]
+    return _BY_CODE.get(code, TetherError)
 
 
 def from_rpc_error(error, method=""):
