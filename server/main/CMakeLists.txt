@@ -2,6 +2,7 @@
 add_executable(tether tether_main.cc)
 target_link_libraries(tether PRIVATE tether_tools tether_recording tether_evaluation
   tether_perception absl::span)
+target_link_libraries(tether PRIVATE tether_uwb_analysis)
 tether_set_warnings(tether)
 
 # Smoke run of the design tool with the built-in defaults.

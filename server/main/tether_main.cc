@@ -14,6 +14,7 @@
 #include "server/perception/perception_bench.h"
 #include "server/recording/recording_command.h"
 #include "server/tools/uncertainty.h"
+#include "server/uwb_analysis/uwb_commands.h"
 
 namespace {
 
@@ -35,6 +36,10 @@ constexpr Subcommand kSubcommands[] = {
      &tether::evaluation::RunEvaluateCommand},
     {"perception-bench", "per-stage perception latency on a photo at 848x480 (docs/perception.md)",
      &tether::perception::RunPerceptionBenchCommand},
+    {"evaluate-obstruction", "UWB NLOS rule on real DW1000 logs (docs/uwb-obstruction.md)",
+     &tether::uwb_analysis::RunEvaluateObstructionCommand},
+    {"calibrate", "fit UWB range offsets and sigmas: calibrate uwb ... (docs/uwb-calibration.md)",
+     &tether::uwb_analysis::RunCalibrateCommand},
 };
 
 void PrintUsage(std::ostream& out) {
