@@ -759,7 +759,7 @@ void ReadRoot(Context& ctx, const YAML::Node& root, TetherConfig* out) {
        {"serial",
         [&](const YAML::Node& n, const std::string& p) {
           ReadMap(ctx, n, p,
-                  {{"device", String(ctx, &out->serial.device, false)},
+                  {{"device", String(ctx, &out->serial.device, true)},
                    {"baud", StandardBaud(ctx, &out->serial.baud)},
                    {"protocol", Enum(ctx, &out->serial.protocol,
                                      {{"csv", SerialProtocol::kCsv},
@@ -769,6 +769,50 @@ void ReadRoot(Context& ctx, const YAML::Node& root, TetherConfig* out) {
                    {"stall_timeout_ms", DurationIn(ctx, &out->serial.stall_timeout,
                                                    absl::Milliseconds(1),
                                                    Range::Closed(10, 60000))}});
+        }},
+       {"camera_input",
+        [&](const YAML::Node& n, const std::string& p) {
+          CameraInputConfig& c = out->camera_input;
+          ReadMap(
+              ctx, n, p,
+              {{"kind", Enum(ctx, &c.kind,
+                             {{"none", CameraInputKind::kNone},
+                              {"sequence", CameraInputKind::kSequence},
+                              {"realsense", CameraInputKind::kRealSense}})},
+               {"sequence",
+                [&](const YAML::Node& sn, const std::string& sp) {
+                  ReadMap(ctx, sn, sp,
+                          {{"dir", String(ctx, &c.sequence_dir, false)},
+                           {"intrinsics", String(ctx, &c.intrinsics_file, true)},
+                           {"depth_scale",
+                            [&](const YAML::Node& dn, const std::string& dp) {
+                              double v = 0;
+                              if (ReadDouble(ctx, dn, dp, &v) &&
+                                  CheckRange(ctx, dn, dp, v, Range::Positive())) {
+                                c.depth_scale = v;
+                              }
+                            }},
+                           {"frame_rate_hz", Number(ctx, &c.frame_rate_hz, Range::NonNegative())},
+                           {"loop", Boolean(ctx, &c.loop)},
+                           {"realtime_factor",
+                            Number(ctx, &c.realtime_factor, Range::NonNegative())}});
+                }},
+               {"realsense",
+                [&](const YAML::Node& rn, const std::string& rp) {
+                  ReadMap(ctx, rn, rp,
+                          {{"serial", String(ctx, &c.realsense_serial, true)},
+                           {"width", Integer(ctx, &c.width, Range::Closed(64, 4096))},
+                           {"height", Integer(ctx, &c.height, Range::Closed(48, 4096))},
+                           {"fps", Integer(ctx, &c.fps, Range::Closed(1, 300))}});
+                }},
+               {"latency_ms", DurationIn(ctx, &c.latency, absl::Milliseconds(1),
+                                         Range::Closed(0, 10000))},
+               {"processing_budget_ms", DurationIn(ctx, &c.processing_budget,
+                                                   absl::Milliseconds(1),
+                                                   Range::Closed(0, 10000))}});
+          if (c.kind == CameraInputKind::kSequence && c.sequence_dir.empty()) {
+            ctx.Add(n.Mark(), p + ".sequence.dir", "required with kind: sequence");
+          }
         }},
        {"uwb", [&](const YAML::Node& n, const std::string& p) { ReadUwb(ctx, n, p, &out->uwb); }},
        {"camera",
@@ -889,7 +933,33 @@ void ReadRoot(Context& ctx, const YAML::Node& root, TetherConfig* out) {
                                  c.release_score));
           }
         }},
-       {"database", String(ctx, &out->database, /*allow_empty=*/true)}});
+       {"database", String(ctx, &out->database, /*allow_empty=*/true)},
+       {"operator_store",
+        [&](const YAML::Node& n, const std::string& p) {
+          OperatorStoreConfig& s = out->operator_store;
+          ReadMap(ctx, n, p,
+                  {{"kind", Enum(ctx, &s.kind,
+                                 {{"sqlite", OperatorStoreKind::kSqlite},
+                                  {"postgres", OperatorStoreKind::kPostgres},
+                                  {"memory", OperatorStoreKind::kMemory}})},
+                   {"postgres",
+                    [&](const YAML::Node& pn, const std::string& pp) {
+                      ReadMap(ctx, pn, pp,
+                              {{"conninfo", String(ctx, &s.postgres.conninfo, false)},
+                               {"cache", String(ctx, &s.postgres.cache, false)},
+                               {"poll_interval_ms",
+                                DurationIn(ctx, &s.postgres.poll_interval, absl::Milliseconds(1),
+                                           Range::Closed(10, 60000))}});
+                    }}});
+          if (s.kind == OperatorStoreKind::kPostgres) {
+            if (s.postgres.conninfo.empty()) {
+              ctx.Add(n.Mark(), p + ".postgres.conninfo", "required with kind: postgres");
+            }
+            if (s.postgres.cache.empty()) {
+              ctx.Add(n.Mark(), p + ".postgres.cache", "required with kind: postgres");
+            }
+          }
+        }}});
 
   if (out->source == SourceKind::kReplay && out->replay_file.empty()) {
     ctx.Add(ctx.Given("replay") ? ctx.MarkOf("replay") : ctx.MarkOf("source"), "replay.file",

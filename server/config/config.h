@@ -54,13 +54,35 @@ enum class SerialProtocol {
   kPans,  // DWM1001 PANS firmware: UART shell, `lec` output
 };
 struct SerialConfig {
-  std::string device = "/dev/ttyACM0";
+  std::string device = "/dev/ttyACM0";  // "" = no UWB board
   int baud = 115200;  // a standard rate, 1200-921600
   SerialProtocol protocol = SerialProtocol::kCsv;
   // Capture = host monotonic receipt time - latency (docs/sensors.md).
   absl::Duration latency = absl::ZeroDuration();
   // No cycle for this long: the sensor is "degraded".
   absl::Duration stall_timeout = absl::Seconds(1);
+};
+
+// The robot's RGB-D camera (source: serial): a recorded sequence played as if
+// live, or an Intel RealSense (docs/camera-input.md). kNone: no camera.
+enum class CameraInputKind { kNone, kSequence, kRealSense };
+struct CameraInputConfig {
+  CameraInputKind kind = CameraInputKind::kNone;
+  // kSequence: a folder (colour/ + depth/) or a TUM RGB-D folder.
+  std::string sequence_dir;
+  std::string intrinsics_file;          // "" = DIR/intrinsics.yaml|yml|json
+  std::optional<double> depth_scale;    // depth units per metre; overrides the file
+  double frame_rate_hz = 0.0;           // folder layout without times.txt
+  bool loop = false;
+  double realtime_factor = 1.0;         // 1 = the recording's own pace
+  // kRealSense
+  std::string realsense_serial;         // "" = the first camera found
+  int width = 848, height = 480, fps = 30;
+  // Capture = receipt - latency (live cameras).
+  absl::Duration latency = absl::ZeroDuration();
+  // How long perception may take on a frame: the engine waits this long for
+  // a frame's detections before releasing later UWB cycles (reorder window).
+  absl::Duration processing_budget = absl::Milliseconds(300);
 };
 
 // The camera's mounting pose as written in the configuration file: where the
@@ -217,11 +239,28 @@ struct IdentityConfig {
   bool store_images = false;
 };
 
+// Where the enrolled operators live (docs/deploy.md, decision 0007).
+enum class OperatorStoreKind {
+  kSqlite,    // the file named by `database` ("" = in memory): one robot
+  kPostgres,  // the fleet's registry on PostgreSQL, with a local SQLite cache
+  kMemory,
+};
+struct PostgresStoreConfig {
+  std::string conninfo;  // libpq conninfo; the password via PGPASSFILE, never here
+  std::string cache;     // the robot's local SQLite cache
+  absl::Duration poll_interval = absl::Milliseconds(250);
+};
+struct OperatorStoreConfig {
+  OperatorStoreKind kind = OperatorStoreKind::kSqlite;
+  PostgresStoreConfig postgres;
+};
+
 struct TetherConfig {
   std::string source_file;  // where it came from ("" = built-in defaults)
   SourceKind source = SourceKind::kSimulator;
   std::string replay_file;  // source: replay
   SerialConfig serial;      // source: serial
+  CameraInputConfig camera_input;  // source: serial
   models::UwbConfig uwb = models::UwbConfig::PaperDefault();
   models::CameraConfig camera = models::CameraConfig::PaperDefault();
   FusionConfig fusion;
@@ -231,6 +270,7 @@ struct TetherConfig {
   SimulatorConfig simulator;
   ServiceConfig service;
   std::string database = "";  // operator store path ("" = in memory)
+  OperatorStoreConfig operator_store;
 };
 
 // The built-in defaults: simulator source, the paper's sensor parameters.

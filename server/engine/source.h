@@ -67,9 +67,11 @@ class SourceInterface {
 absl::StatusOr<std::unique_ptr<SourceInterface>> MakeSimulatorSource(
     const config::TetherConfig& config, absl::Time start_time);
 
-// The robot's own sensors (source: serial): the UWB board on its serial port,
-// stamped with `clock` (MonotonicWallClock in tetherd). Starts the drivers.
-absl::StatusOr<std::unique_ptr<SourceInterface>> MakeLiveSource(const config::TetherConfig& config,
+// The robot's own sensors (source: serial): the UWB board on its serial port
+// and the RGB-D camera (camera_input) through perception, stamped with `clock`
+// (MonotonicWallClock in tetherd). Starts the drivers. Sets config->camera's
+// intrinsics to the camera's own, so the tracker must be made after this.
+absl::StatusOr<std::unique_ptr<SourceInterface>> MakeLiveSource(config::TetherConfig* config,
                                                                 ClockInterface* clock);
 
 // A recording (server/recording) as a source: its inputs, target changes and

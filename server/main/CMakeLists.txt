@@ -15,4 +15,7 @@ add_executable(tetherd tetherd_main.cc)
 target_link_libraries(tetherd PRIVATE tether_service tether_engine tether_config tether_identity
   tether_perception
   gRPC::grpc++_reflection absl::flags absl::flags_parse absl::flags_usage)
+if(TARGET tether_identity_postgres)
+  target_link_libraries(tetherd PRIVATE tether_identity_postgres)
+endif()
 tether_set_warnings(tetherd)

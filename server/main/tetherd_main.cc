@@ -10,6 +10,7 @@
 #include <unistd.h>
 
 #include <atomic>
+#include <functional>
 #include <cstdio>
 #include <fstream>
 #include <iostream>
@@ -30,6 +31,9 @@
 #include "server/identity/operator_store.h"
 #include "server/perception/pipeline.h"
 #include "server/identity/sqlite_operator_store.h"
+#if TETHER_HAVE_POSTGRES
+#include "server/identity/caching_operator_store.h"
+#endif
 #include "server/service/tracker_service.h"
 #include "server/sim/simulator.h"
 
@@ -112,7 +116,7 @@ int Main(int argc, char** argv) {
     if (source->recorded_source() == "simulator") sim::CalibrateForSimulator(&config);
   } else {
     // The robot's sensors, stamped with a clock that never jumps.
-    auto s = MakeLiveSource(config, MonotonicWallClock::Get());
+    auto s = MakeLiveSource(&config, MonotonicWallClock::Get());
     if (!s.ok()) return Fail(std::string(s.status().message()));
     source = std::move(*s);
     live = true;
@@ -129,9 +133,31 @@ int Main(int argc, char** argv) {
                                     : RealClock::Get());
   if (!engine.ok()) return Fail(std::string(engine.status().message()));
 
-  // The operator store: the SQLite file named by `database`, else in memory.
+  // The operator store: the fleet's registry (operator_store.kind: postgres),
+  // the SQLite file named by `database`, else in memory.
   std::unique_ptr<identity::OperatorStoreInterface> operator_store;
-  if (config.database.empty()) {
+  // The fleet registry's cache, when that is the store: others' enrollments
+  // and deletions reach the tracks' gallery through it.
+  std::function<int64_t()> fleet_changes;
+  if (config.operator_store.kind == config::OperatorStoreKind::kPostgres) {
+#if TETHER_HAVE_POSTGRES
+    identity::CachingStoreOptions fleet;
+    fleet.conninfo = config.operator_store.postgres.conninfo;
+    fleet.cache_path = config.operator_store.postgres.cache;
+    fleet.poll_interval = config.operator_store.postgres.poll_interval;
+    auto opened = identity::CachingOperatorStore::Open(fleet);
+    if (!opened.ok()) return Fail(absl::StrCat("operator_store: ", opened.status().message()));
+    std::cout << "tetherd: operators: fleet registry, local cache " << fleet.cache_path << " ("
+              << ((*opened)->connected() ? "connected" : "registry unreachable: serving the cache")
+              << ")\n";
+    identity::CachingOperatorStore* cache = opened->get();
+    fleet_changes = [cache] { return cache->applied_seq(); };
+    operator_store = std::move(*opened);
+#else
+    return Fail("operator_store.kind: postgres: this tetherd was built without libpq (libpq-dev)");
+#endif
+  } else if (config.operator_store.kind == config::OperatorStoreKind::kMemory ||
+             config.database.empty()) {
     operator_store = std::make_unique<identity::InMemoryOperatorStore>();
   } else {
     auto opened = identity::SqliteOperatorStore::Open(config.database);
@@ -196,6 +222,20 @@ int Main(int argc, char** argv) {
       if (!stopping) kill(getpid(), SIGTERM);
     });
   }
+  std::thread gallery_watcher;
+  if (fleet_changes) {
+    gallery_watcher = std::thread([&] {
+      int64_t seen = fleet_changes();
+      while (!stopping) {
+        absl::SleepFor(absl::Milliseconds(100));
+        const int64_t now = fleet_changes();
+        if (now != seen) {
+          seen = now;
+          tracker.RefreshGallery();
+        }
+      }
+    });
+  }
   int signal_number = 0;
   sigwait(&signals, &signal_number);
   std::cout << "tetherd: shutting down (" << (signal_number == SIGINT ? "SIGINT" : "SIGTERM") << ")"
@@ -207,6 +247,7 @@ int Main(int argc, char** argv) {
   server->Shutdown(std::chrono::system_clock::now() + std::chrono::milliseconds(1000));
   (*engine)->Stop();
   if (done_watcher.joinable()) done_watcher.join();
+  if (gallery_watcher.joinable()) gallery_watcher.join();
   server->Wait();
   return 0;
 }
