@@ -80,3 +80,6 @@ set_tests_properties(integration PROPERTIES
   # The suite measures stream rates: keep other tests off the two cores.
   RUN_SERIAL TRUE
   LABELS integration)
+
+# The fleet tests: two tetherd on one PostgreSQL registry (tests/fleet).
+add_subdirectory(fleet)
