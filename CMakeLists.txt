@@ -37,7 +37,7 @@ set(TETHER_DEFAULT_ASSETS_DIR "${CMAKE_CURRENT_SOURCE_DIR}/../shared/assets"
     CACHE PATH "Default location of the shared test assets")
 
 # clients/conformance last: it runs every client's conformance runner.
-foreach(dir proto server clients/python clients/typescript clients/go clients/dashboard tests
+foreach(dir proto server tools/loadgen clients/python clients/typescript clients/go clients/dashboard tests
             clients/conformance)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/CMakeLists.txt)
     add_subdirectory(${dir})

@@ -7,3 +7,5 @@ tether_library(NAME tether_tracking
 tether_test(NAME tracking_test SRCS cv_filter_test.cc imm_filter_test.cc assignment_test.cc tracker_test.cc
   DEPS tether_tracking tether_sim)
 tether_benchmark(NAME tracking_benchmark SRCS tracking_benchmark.cc DEPS tether_tracking)
+# Fixed-size Eigen against cv::KalmanFilter (the benchmark only links OpenCV; the library does not).
+tether_benchmark(NAME kalman_benchmark SRCS kalman_benchmark.cc DEPS tether_tracking opencv_core opencv_video)

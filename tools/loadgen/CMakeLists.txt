@@ -1,0 +1,18 @@
+# tether_loadgen: StreamTargetPose load generator (gRPC C++ callback API), see
+# docs/performance.md. Paths use CMAKE_CURRENT_LIST_DIR so the file also works
+# when included rather than added as a subdirectory.
+add_executable(tether_loadgen ${CMAKE_CURRENT_LIST_DIR}/loadgen.cc)
+target_link_libraries(tether_loadgen PRIVATE tether_proto gRPC::grpc++ absl::flags absl::flags_parse
+  absl::flags_usage)
+tether_set_warnings(tether_loadgen)
+
+# Smoke test: a few subscribers for 2 s against a tetherd it starts itself
+# (built-in simulator, free loopback port); --check fails on missing poses or
+# insane latency / server figures.
+if(TARGET tetherd)
+  add_test(NAME tether_loadgen_smoke
+    COMMAND tether_loadgen --spawn_server $<TARGET_FILE:tetherd> --subscribers 5 --stalled 1
+            --warmup_s 1 --duration_s 2 --check --check_min_rate_hz 25
+    WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+  set_tests_properties(tether_loadgen_smoke PROPERTIES LABELS load TIMEOUT 15)
+endif()

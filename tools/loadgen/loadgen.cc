@@ -1,0 +1,598 @@
+// tether_loadgen: many StreamTargetPose subscribers against one tetherd.
+//
+//   tether_loadgen --target 127.0.0.1:50051 --subscribers 100 --duration_s 30
+//       [--stalled 100] [--max_rate_hz 0] [--server_pid PID] [--json out.json]
+//   tether_loadgen --spawn_server build/server/main/tetherd [--spawn_config FILE] ...
+//
+// Every subscriber is a gRPC callback-API reactor (ClientReadReactor): no
+// thread per subscriber; gRPC's own callback threads run them. By default each
+// subscriber has its own channel (its own TCP connection), like independent
+// clients; --channels K spreads them over K connections instead. Stalled
+// subscribers (--stalled M) open the stream and never read; they always get
+// connections of their own so they cannot hold back the others' connection
+// flow-control window.
+//
+// Measured over [warm-up end, warm-up end + duration_s]: poses delivered per
+// subscriber (rate mean/min/max), sequence gaps and reorders of the reading
+// subscribers, latency from measurement_time and from publish_time to receipt
+// (p50/p99/max over all reading subscribers), and the server's CPU (from
+// /proc/PID/stat, utime+stime) and memory (VmRSS, VmHWM from
+// /proc/PID/status), sampled once a second. The server's pid is --server_pid,
+// the child started by --spawn_server, or the process listening on the
+// target's TCP port. Exit status: 0, or 1 on an error or a failed --check.
+
+#include <fcntl.h>
+#include <netinet/in.h>
+#include <signal.h>
+#include <sys/prctl.h>
+#include <sys/resource.h>
+#include <sys/socket.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cinttypes>
+#include <cmath>
+#include <condition_variable>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <dirent.h>
+#include <fstream>
+#include <functional>
+#include <memory>
+#include <mutex>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "absl/flags/flag.h"
+#include "absl/flags/parse.h"
+#include "absl/flags/usage.h"
+#include "grpcpp/grpcpp.h"
+#include "tether/v1/tracker.grpc.pb.h"
+
+ABSL_FLAG(std::string, target, "127.0.0.1:50051", "tetherd address (HOST:PORT)");
+ABSL_FLAG(int, subscribers, 10, "subscribers that read every pose");
+ABSL_FLAG(int, stalled, 0, "extra subscribers that open the stream and never read");
+ABSL_FLAG(double, duration_s, 10, "measurement window [s]");
+ABSL_FLAG(double, warmup_s, 1, "time after the streams are open before measuring [s]");
+ABSL_FLAG(double, max_rate_hz, 0, "StreamTargetPoseRequest.max_rate_hz (0 = every update)");
+ABSL_FLAG(bool, include_sources, false, "StreamTargetPoseRequest.include_sources");
+ABSL_FLAG(int, channels, 0, "connections for the reading subscribers (0 = one each)");
+ABSL_FLAG(int, server_pid, 0, "the server's pid (0 = --spawn_server's child, or found by port)");
+ABSL_FLAG(std::string, json, "", "also write the results as JSON to this file ('-' = stdout)");
+ABSL_FLAG(std::string, spawn_server, "",
+          "start this tetherd binary on a free loopback port (overrides --target) and stop it "
+          "at the end");
+ABSL_FLAG(std::string, spawn_config, "", "--config for the spawned tetherd");
+ABSL_FLAG(bool, check, false,
+          "exit 1 unless every stream opened, every reading subscriber received poses, and the "
+          "latencies and server figures are sane (smoke test)");
+ABSL_FLAG(double, check_min_rate_hz, 1, "with --check: the lowest acceptable per-subscriber rate");
+
+namespace {
+
+namespace tv1 = tether::v1;
+
+int64_t WallNs() {
+  return std::chrono::duration_cast<std::chrono::nanoseconds>(
+             std::chrono::system_clock::now().time_since_epoch())
+      .count();
+}
+int64_t MonoNs() {
+  return std::chrono::duration_cast<std::chrono::nanoseconds>(
+             std::chrono::steady_clock::now().time_since_epoch())
+      .count();
+}
+int64_t ToNs(const google::protobuf::Timestamp& t) {
+  return t.seconds() * 1000000000LL + t.nanos();
+}
+
+// The measurement window in wall-clock ns (set before the streams start).
+std::atomic<int64_t> g_window_start{INT64_MAX};
+std::atomic<int64_t> g_window_end{INT64_MAX};
+
+class Subscriber final : public grpc::ClientReadReactor<tv1::TargetPose> {
+ public:
+  Subscriber(bool stalled, std::function<void()> on_done)
+      : stalled_(stalled), on_done_(std::move(on_done)) {}
+
+  void Start(tv1::Tracker::Stub* stub, const tv1::StreamTargetPoseRequest& req) {
+    req_ = req;
+    stub->async()->StreamTargetPose(&ctx_, &req_, this);
+    if (!stalled_) StartRead(&msg_);
+    StartCall();
+  }
+  void Cancel() { ctx_.TryCancel(); }
+
+  void OnReadDone(bool ok) override {
+    if (!ok) return;  // the stream ended; OnDone follows
+    const int64_t now = WallNs();
+    const uint64_t seq = msg_.sequence();
+    if (now >= g_window_start.load(std::memory_order_relaxed) &&
+        now < g_window_end.load(std::memory_order_relaxed)) {
+      ++received;
+      if (last_seq != 0 && seq > last_seq + 1) gaps += seq - last_seq - 1;
+      if (last_seq != 0 && seq <= last_seq) ++reordered;
+      if (msg_.has_measurement_time()) {
+        lat_meas_us.push_back(static_cast<float>((now - ToNs(msg_.measurement_time())) / 1e3));
+      }
+      if (msg_.has_publish_time()) {
+        lat_pub_us.push_back(static_cast<float>((now - ToNs(msg_.publish_time())) / 1e3));
+      }
+    } else if (now < g_window_start.load(std::memory_order_relaxed)) {
+      ++before_window;
+    }
+    last_seq = seq;
+    StartRead(&msg_);
+  }
+
+  void OnDone(const grpc::Status& s) override {
+    status = s;
+    on_done_();
+  }
+
+  // Written by gRPC's callback threads, read after OnDone.
+  uint64_t received = 0, before_window = 0, gaps = 0, reordered = 0, last_seq = 0;
+  std::vector<float> lat_meas_us, lat_pub_us;
+  grpc::Status status;
+
+ private:
+  const bool stalled_;
+  std::function<void()> on_done_;
+  grpc::ClientContext ctx_;
+  tv1::StreamTargetPoseRequest req_;
+  tv1::TargetPose msg_;
+};
+
+// ---------------------------------------------------------------- /proc
+
+struct ProcSample {
+  bool ok = false;
+  int64_t mono_ns = 0;
+  double cpu_s = 0;   // utime + stime
+  double rss_mb = 0;  // VmRSS
+  double hwm_mb = 0;  // VmHWM
+  int threads = 0;
+};
+
+ProcSample SampleProc(int pid) {
+  ProcSample s;
+  s.mono_ns = MonoNs();
+  std::ifstream stat("/proc/" + std::to_string(pid) + "/stat");
+  std::string line;
+  if (!std::getline(stat, line)) return s;
+  const size_t rp = line.rfind(')');
+  if (rp == std::string::npos) return s;
+  std::istringstream rest(line.substr(rp + 2));
+  std::vector<std::string> f;
+  for (std::string tok; rest >> tok;) f.push_back(tok);
+  // f[0] is field 3 (state): utime = field 14, stime = field 15, threads = 20.
+  if (f.size() < 18) return s;
+  const double tick = static_cast<double>(sysconf(_SC_CLK_TCK));
+  s.cpu_s = (std::stod(f[11]) + std::stod(f[12])) / tick;
+  s.threads = std::stoi(f[17]);
+  std::ifstream status("/proc/" + std::to_string(pid) + "/status");
+  while (std::getline(status, line)) {
+    if (line.rfind("VmRSS:", 0) == 0) s.rss_mb = std::stod(line.substr(6)) / 1024.0;
+    if (line.rfind("VmHWM:", 0) == 0) s.hwm_mb = std::stod(line.substr(6)) / 1024.0;
+  }
+  s.ok = true;
+  return s;
+}
+
+// The pid of the process with a listening TCP socket on `port`, or 0.
+int FindPidByPort(int port) {
+  std::vector<std::string> inodes;
+  for (const char* table : {"/proc/net/tcp", "/proc/net/tcp6"}) {
+    std::ifstream in(table);
+    std::string line;
+    std::getline(in, line);  // header
+    while (std::getline(in, line)) {
+      std::istringstream ls(line);
+      std::string sl, local, remote, st, q, tr, retr, uid, timeout, inode;
+      ls >> sl >> local >> remote >> st >> q >> tr >> retr >> uid >> timeout >> inode;
+      const size_t colon = local.rfind(':');
+      if (colon == std::string::npos || st != "0A") continue;
+      if (std::stoi(local.substr(colon + 1), nullptr, 16) == port) inodes.push_back(inode);
+    }
+  }
+  if (inodes.empty()) return 0;
+  DIR* proc = opendir("/proc");
+  if (proc == nullptr) return 0;
+  int found = 0;
+  while (dirent* e = readdir(proc)) {
+    const int pid = std::atoi(e->d_name);
+    if (pid <= 0) continue;
+    const std::string fd_dir = "/proc/" + std::string(e->d_name) + "/fd";
+    DIR* fds = opendir(fd_dir.c_str());
+    if (fds == nullptr) continue;
+    while (dirent* fe = readdir(fds)) {
+      char buf[64];
+      const std::string p = fd_dir + "/" + fe->d_name;
+      const ssize_t n = readlink(p.c_str(), buf, sizeof(buf) - 1);
+      if (n <= 0) continue;
+      buf[n] = 0;
+      for (const std::string& ino : inodes) {
+        if (std::string(buf) == "socket:[" + ino + "]") found = pid;
+      }
+      if (found) break;
+    }
+    closedir(fds);
+    if (found) break;
+  }
+  closedir(proc);
+  return found;
+}
+
+int FreeLoopbackPort() {
+  const int fd = socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  a.sin_port = 0;
+  socklen_t len = sizeof(a);
+  if (fd < 0 || bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof(a)) != 0 ||
+      getsockname(fd, reinterpret_cast<sockaddr*>(&a), &len) != 0) {
+    if (fd >= 0) close(fd);
+    return 0;
+  }
+  const int port = ntohs(a.sin_port);
+  close(fd);
+  return port;
+}
+
+pid_t Spawn(const std::string& binary, const std::string& listen, const std::string& config) {
+  std::vector<std::string> args = {binary, "--listen", listen};
+  if (!config.empty()) {
+    args.push_back("--config");
+    args.push_back(config);
+  }
+  const pid_t pid = fork();
+  if (pid == 0) {
+    prctl(PR_SET_PDEATHSIG, SIGTERM);
+    std::vector<char*> argv;
+    for (std::string& a : args) argv.push_back(a.data());
+    argv.push_back(nullptr);
+    execv(binary.c_str(), argv.data());
+    std::perror("tether_loadgen: exec");
+    _exit(127);
+  }
+  return pid;
+}
+
+void StopChild(pid_t pid) {
+  if (pid <= 0) return;
+  kill(pid, SIGTERM);
+  for (int i = 0; i < 50; ++i) {
+    int st = 0;
+    if (waitpid(pid, &st, WNOHANG) == pid) return;
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+  kill(pid, SIGKILL);
+  waitpid(pid, nullptr, 0);
+}
+
+// ---------------------------------------------------------------- stats
+
+struct Percentiles {
+  size_t n = 0;
+  double p50 = NAN, p99 = NAN, max = NAN, min = NAN;
+};
+
+Percentiles Summarise(std::vector<float>* v) {
+  Percentiles p;
+  p.n = v->size();
+  if (v->empty()) return p;
+  auto at = [&](double q) {
+    const size_t k = std::min(v->size() - 1, static_cast<size_t>(q * (v->size() - 1) + 0.5));
+    std::nth_element(v->begin(), v->begin() + k, v->end());
+    return (*v)[k] / 1e3;  // ms
+  };
+  p.p50 = at(0.50);
+  p.p99 = at(0.99);
+  p.max = *std::max_element(v->begin(), v->end()) / 1e3;
+  p.min = *std::min_element(v->begin(), v->end()) / 1e3;
+  return p;
+}
+
+std::string Num(double x) {
+  if (!std::isfinite(x)) return "null";
+  char buf[64];
+  std::snprintf(buf, sizeof(buf), "%.6g", x);
+  return buf;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  absl::SetProgramUsageMessage(
+      "StreamTargetPose load generator: tether_loadgen --target HOST:PORT --subscribers N "
+      "[--stalled M] [--duration_s S] [--max_rate_hz HZ] [--json FILE]");
+  absl::ParseCommandLine(argc, argv);
+  const int n_active = absl::GetFlag(FLAGS_subscribers);
+  const int n_stalled = absl::GetFlag(FLAGS_stalled);
+  const double duration_s = absl::GetFlag(FLAGS_duration_s);
+  const double warmup_s = absl::GetFlag(FLAGS_warmup_s);
+  if (n_active < 0 || n_stalled < 0 || n_active + n_stalled == 0 || !(duration_s > 0) ||
+      warmup_s < 0) {
+    std::fprintf(stderr, "tether_loadgen: need subscribers + stalled >= 1, duration_s > 0\n");
+    return 1;
+  }
+  // One connection per subscriber needs file descriptors.
+  rlimit rl{};
+  if (getrlimit(RLIMIT_NOFILE, &rl) == 0 && rl.rlim_cur < rl.rlim_max) {
+    rl.rlim_cur = rl.rlim_max;
+    setrlimit(RLIMIT_NOFILE, &rl);
+  }
+
+  std::string target = absl::GetFlag(FLAGS_target);
+  pid_t child = 0;
+  int server_pid = absl::GetFlag(FLAGS_server_pid);
+  if (const std::string bin = absl::GetFlag(FLAGS_spawn_server); !bin.empty()) {
+    const int port = FreeLoopbackPort();
+    if (port == 0) {
+      std::fprintf(stderr, "tether_loadgen: no free loopback port\n");
+      return 1;
+    }
+    target = "127.0.0.1:" + std::to_string(port);
+    child = Spawn(bin, target, absl::GetFlag(FLAGS_spawn_config));
+    if (server_pid == 0) server_pid = child;
+  }
+  auto fail = [&](const std::string& msg) {
+    std::fprintf(stderr, "tether_loadgen: %s\n", msg.c_str());
+    StopChild(child);
+    return 1;
+  };
+
+  // Connections: the readers' (one each or --channels), and one per stalled.
+  const int n_reader_channels =
+      absl::GetFlag(FLAGS_channels) > 0 ? std::min(absl::GetFlag(FLAGS_channels), std::max(1, n_active))
+                                        : n_active;
+  std::vector<std::shared_ptr<grpc::Channel>> channels;
+  std::vector<std::unique_ptr<tv1::Tracker::Stub>> stubs;
+  for (int i = 0; i < n_reader_channels + n_stalled; ++i) {
+    grpc::ChannelArguments args;
+    args.SetInt(GRPC_ARG_USE_LOCAL_SUBCHANNEL_POOL, 1);  // a connection of its own
+    args.SetInt("tether.loadgen.channel", i);
+    channels.push_back(grpc::CreateCustomChannel(target, grpc::InsecureChannelCredentials(), args));
+    stubs.push_back(tv1::Tracker::NewStub(channels.back()));
+  }
+  // Wait until the server accepts connections (a spawned one needs to start).
+  const auto ready_deadline = std::chrono::system_clock::now() + std::chrono::seconds(30);
+  for (auto& ch : channels) {
+    if (!ch->WaitForConnected(ready_deadline)) {
+      return fail("cannot connect to " + target + " within 30 s");
+    }
+  }
+  if (server_pid == 0) {
+    const size_t colon = target.rfind(':');
+    if (colon != std::string::npos) server_pid = FindPidByPort(std::atoi(target.c_str() + colon + 1));
+  }
+
+  std::mutex mu;
+  std::condition_variable cv;
+  int done = 0;
+  auto on_done = [&] {
+    std::lock_guard<std::mutex> lock(mu);
+    ++done;
+    cv.notify_all();
+  };
+  tv1::StreamTargetPoseRequest req;
+  req.set_max_rate_hz(absl::GetFlag(FLAGS_max_rate_hz));
+  req.set_include_sources(absl::GetFlag(FLAGS_include_sources));
+
+  const int64_t t_open = WallNs();
+  g_window_start = t_open + static_cast<int64_t>(warmup_s * 1e9);
+  g_window_end = g_window_start + static_cast<int64_t>(duration_s * 1e9);
+  std::vector<std::unique_ptr<Subscriber>> subs;
+  for (int i = 0; i < n_active + n_stalled; ++i) {
+    const bool stalled = i >= n_active;
+    subs.push_back(std::make_unique<Subscriber>(stalled, on_done));
+    if (!stalled) subs.back()->lat_meas_us.reserve(static_cast<size_t>(duration_s * 200));
+    if (!stalled) subs.back()->lat_pub_us.reserve(static_cast<size_t>(duration_s * 200));
+    tv1::Tracker::Stub* stub =
+        stalled ? stubs[n_reader_channels + (i - n_active)].get() : stubs[i % n_reader_channels].get();
+    subs.back()->Start(stub, req);
+  }
+  const double open_ms = (WallNs() - t_open) / 1e6;
+
+  // Sample the server (and ourselves) once a second through the window.
+  auto sleep_until_wall = [](int64_t wall_ns) {
+    const int64_t d = wall_ns - WallNs();
+    if (d > 0) std::this_thread::sleep_for(std::chrono::nanoseconds(d));
+  };
+  sleep_until_wall(g_window_start);
+  std::vector<ProcSample> server_samples, self_samples;
+  const int self_pid = static_cast<int>(getpid());
+  // At whole seconds into the window while at least 0.5 s remain, then at its end.
+  for (int k = 0; g_window_start + static_cast<int64_t>((k + 0.5) * 1e9) < g_window_end; ++k) {
+    sleep_until_wall(g_window_start + static_cast<int64_t>(k * 1e9));
+    if (server_pid > 0) server_samples.push_back(SampleProc(server_pid));
+    self_samples.push_back(SampleProc(self_pid));
+  }
+  sleep_until_wall(g_window_end);
+  if (server_pid > 0) server_samples.push_back(SampleProc(server_pid));
+  self_samples.push_back(SampleProc(self_pid));
+
+  // End every stream and wait for OnDone (bounded).
+  int streams_failed_early = 0;
+  std::string first_error;
+  {
+    std::lock_guard<std::mutex> lock(mu);
+    streams_failed_early = done;  // streams that ended by themselves in the window
+  }
+  for (auto& s : subs) s->Cancel();
+  {
+    std::unique_lock<std::mutex> lock(mu);
+    cv.wait_for(lock, std::chrono::seconds(10), [&] { return done == static_cast<int>(subs.size()); });
+    if (done != static_cast<int>(subs.size())) {
+      std::fprintf(stderr, "tether_loadgen: %d streams did not end after cancel\n",
+                   static_cast<int>(subs.size()) - done);
+      StopChild(child);
+      std::fflush(stdout);
+      _exit(1);
+    }
+  }
+  int failed = 0;
+  for (auto& s : subs) {
+    if (!s->status.ok() && s->status.error_code() != grpc::StatusCode::CANCELLED) {
+      ++failed;
+      if (first_error.empty()) {
+        first_error = std::to_string(static_cast<int>(s->status.error_code())) + " " +
+                      s->status.error_message();
+      }
+    }
+  }
+
+  // Aggregate the reading subscribers.
+  std::vector<float> meas, pub;
+  double rate_sum = 0, rate_min = INFINITY, rate_max = 0;
+  uint64_t gaps = 0, reordered = 0, received = 0;
+  int with_gaps = 0, silent = 0;
+  for (int i = 0; i < n_active; ++i) {
+    Subscriber& s = *subs[i];
+    const double rate = s.received / duration_s;
+    rate_sum += rate;
+    rate_min = std::min(rate_min, rate);
+    rate_max = std::max(rate_max, rate);
+    gaps += s.gaps;
+    reordered += s.reordered;
+    received += s.received;
+    with_gaps += s.gaps > 0;
+    silent += s.received == 0;
+    meas.insert(meas.end(), s.lat_meas_us.begin(), s.lat_meas_us.end());
+    pub.insert(pub.end(), s.lat_pub_us.begin(), s.lat_pub_us.end());
+  }
+  uint64_t stalled_received = 0;
+  for (int i = n_active; i < n_active + n_stalled; ++i) stalled_received += subs[i]->received;
+  const double rate_mean = n_active > 0 ? rate_sum / n_active : 0;
+  if (n_active == 0) rate_min = 0;
+  const Percentiles pm = Summarise(&meas), pp = Summarise(&pub);
+
+  auto cpu_pct = [](const ProcSample& a, const ProcSample& b) -> double {
+    if (!a.ok || !b.ok || b.mono_ns <= a.mono_ns) return NAN;
+    return 100.0 * (b.cpu_s - a.cpu_s) / ((b.mono_ns - a.mono_ns) / 1e9);
+  };
+  auto span = [&](const std::vector<ProcSample>& v, double* first, double* last, double* mean,
+                  const ProcSample** s0, const ProcSample** s1) {
+    *first = *last = *mean = NAN;
+    *s0 = *s1 = nullptr;
+    if (v.size() < 2) return;
+    *first = cpu_pct(v[0], v[1]);
+    *last = cpu_pct(v[v.size() - 2], v.back());
+    *mean = cpu_pct(v.front(), v.back());
+    *s0 = &v.front();
+    *s1 = &v.back();
+  };
+  double srv_first, srv_last, srv_mean, self_first, self_last, self_mean;
+  const ProcSample *srv0, *srv1, *self0, *self1;
+  span(server_samples, &srv_first, &srv_last, &srv_mean, &srv0, &srv1);
+  span(self_samples, &self_first, &self_last, &self_mean, &self0, &self1);
+  double srv_hwm = NAN;
+  for (const ProcSample& s : server_samples) {
+    if (s.ok) srv_hwm = std::isnan(srv_hwm) ? s.hwm_mb : std::max(srv_hwm, s.hwm_mb);
+  }
+
+  // Human table.
+  std::printf("tether_loadgen: %s, %d reading + %d stalled subscribers on %d + %d connections, "
+              "max_rate_hz %g, window %.1f s after %.1f s warm-up (streams opened in %.0f ms)\n",
+              target.c_str(), n_active, n_stalled, n_reader_channels, n_stalled,
+              absl::GetFlag(FLAGS_max_rate_hz), duration_s, warmup_s, open_ms);
+  std::printf("  %-44s %s\n", "streams failed (not CANCELLED at the end)",
+              failed == 0 ? "0" : (std::to_string(failed) + " (first: " + first_error + ")").c_str());
+  if (streams_failed_early > 0) {
+    std::printf("  %-44s %d\n", "streams ended before the window closed", streams_failed_early);
+  }
+  std::printf("  %-44s mean %.2f  min %.2f  max %.2f\n", "delivered rate per reader [Hz]", rate_mean,
+              rate_min, rate_max);
+  std::printf("  %-44s %" PRIu64 " poses, %" PRIu64 " gaps (missing sequence numbers) in %d readers, "
+              "%" PRIu64 " reordered, %d readers got none\n",
+              "readers' poses in the window", received, gaps, with_gaps, reordered, silent);
+  if (n_stalled > 0) {
+    std::printf("  %-44s %" PRIu64 "\n", "stalled subscribers' poses (expect 0)", stalled_received);
+  }
+  std::printf("  %-44s p50 %.3f  p99 %.3f  max %.3f  (n %zu)\n",
+              "latency measurement_time -> receipt [ms]", pm.p50, pm.p99, pm.max, pm.n);
+  std::printf("  %-44s p50 %.3f  p99 %.3f  max %.3f  (min %.3f)\n", "latency publish_time -> receipt [ms]",
+              pp.p50, pp.p99, pp.max, pp.min);
+  if (srv0 != nullptr) {
+    std::printf("  %-44s first 1 s %.1f  last 1 s %.1f  mean %.1f  (pid %d, %d threads)\n",
+                "server CPU [% of one core]", srv_first, srv_last, srv_mean, server_pid,
+                srv1->threads);
+    std::printf("  %-44s start %.1f  end %.1f  growth %+.1f  peak (VmHWM) %.1f\n",
+                "server RSS [MB]", srv0->rss_mb, srv1->rss_mb, srv1->rss_mb - srv0->rss_mb, srv_hwm);
+  } else {
+    std::printf("  %-44s (no server pid: pass --server_pid)\n", "server CPU / RSS");
+  }
+  if (self0 != nullptr) {
+    std::printf("  %-44s mean %.1f  (RSS %.1f MB at the end)\n", "load generator CPU [% of one core]",
+                self_mean, self1->rss_mb);
+  }
+
+  if (const std::string json_path = absl::GetFlag(FLAGS_json); !json_path.empty()) {
+    std::ostringstream j;
+    j << "{\n  \"target\": \"" << target << "\",\n"
+      << "  \"subscribers\": " << n_active << ",\n  \"stalled\": " << n_stalled << ",\n"
+      << "  \"connections\": " << n_reader_channels + n_stalled << ",\n"
+      << "  \"max_rate_hz\": " << Num(absl::GetFlag(FLAGS_max_rate_hz)) << ",\n"
+      << "  \"duration_s\": " << Num(duration_s) << ",\n  \"warmup_s\": " << Num(warmup_s) << ",\n"
+      << "  \"streams_failed\": " << failed << ",\n"
+      << "  \"streams_ended_early\": " << streams_failed_early << ",\n"
+      << "  \"rate_hz\": {\"mean\": " << Num(rate_mean) << ", \"min\": " << Num(rate_min)
+      << ", \"max\": " << Num(rate_max) << "},\n"
+      << "  \"poses\": " << received << ",\n  \"gaps\": " << gaps << ",\n"
+      << "  \"readers_with_gaps\": " << with_gaps << ",\n  \"reordered\": " << reordered << ",\n"
+      << "  \"readers_without_poses\": " << silent << ",\n"
+      << "  \"stalled_poses\": " << stalled_received << ",\n"
+      << "  \"latency_measurement_ms\": {\"p50\": " << Num(pm.p50) << ", \"p99\": " << Num(pm.p99)
+      << ", \"max\": " << Num(pm.max) << ", \"n\": " << pm.n << "},\n"
+      << "  \"latency_publish_ms\": {\"p50\": " << Num(pp.p50) << ", \"p99\": " << Num(pp.p99)
+      << ", \"max\": " << Num(pp.max) << ", \"min\": " << Num(pp.min) << "},\n"
+      << "  \"server\": {\"pid\": " << server_pid << ", \"cpu_pct_first_s\": " << Num(srv_first)
+      << ", \"cpu_pct_last_s\": " << Num(srv_last) << ", \"cpu_pct_mean\": " << Num(srv_mean)
+      << ", \"rss_mb_start\": " << Num(srv0 ? srv0->rss_mb : NAN)
+      << ", \"rss_mb_end\": " << Num(srv1 ? srv1->rss_mb : NAN)
+      << ", \"rss_mb_peak\": " << Num(srv_hwm) << ", \"threads\": " << (srv1 ? srv1->threads : 0)
+      << ",\n    \"rss_mb_series\": [";
+    for (size_t i = 0; i < server_samples.size(); ++i) {
+      j << (i ? ", " : "") << Num(server_samples[i].ok ? server_samples[i].rss_mb : NAN);
+    }
+    j << "]},\n  \"loadgen_cpu_pct_mean\": " << Num(self_mean) << "\n}\n";
+    if (json_path == "-") {
+      std::fputs(j.str().c_str(), stdout);
+    } else {
+      std::ofstream out(json_path);
+      out << j.str();
+      if (!out) return fail("cannot write " + json_path);
+    }
+  }
+  std::fflush(stdout);
+
+  int rc = 0;
+  if (absl::GetFlag(FLAGS_check)) {
+    std::vector<std::string> problems;
+    if (failed > 0) problems.push_back("streams failed: " + first_error);
+    if (silent > 0) problems.push_back(std::to_string(silent) + " readers received no pose");
+    if (n_active > 0 && !(rate_min >= absl::GetFlag(FLAGS_check_min_rate_hz))) {
+      problems.push_back("min rate " + Num(rate_min) + " Hz < --check_min_rate_hz");
+    }
+    if (n_active > 0 && !(pm.p50 > 0 && pm.max < 1000)) {
+      problems.push_back("measurement latency not in (0, 1000) ms");
+    }
+    if (n_active > 0 && !(pp.min > -1 && pp.max < 1000)) {
+      problems.push_back("publish latency not in (-1, 1000) ms");
+    }
+    if (srv0 == nullptr || !(srv0->rss_mb > 0) || !(srv_mean >= 0)) {
+      problems.push_back("no server CPU/RSS figures");
+    }
+    for (const std::string& p : problems) std::fprintf(stderr, "tether_loadgen: check: %s\n", p.c_str());
+    if (!problems.empty()) rc = 1;
+  }
+  StopChild(child);
+  return rc;
+}

@@ -1,0 +1,8 @@
+# tetherd for the load runs (docs/performance.md): the built-in simulator at
+# 100 Hz UWB, and room for 1000+ streams (service.max_streams defaults to 256).
+#   tetherd --config tools/loadgen/sim100hz.yaml --listen 127.0.0.1:50071
+source: simulator
+simulator:
+  uwb_rate_hz: 100
+service:
+  max_streams: 2100
