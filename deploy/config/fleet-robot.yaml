@@ -10,6 +10,12 @@ serial:
 
 service:
   listen: 0.0.0.0:50051
+  # Reachable from the network: TLS and tokens (docs/security.md).
+  tls:
+    cert_file: /etc/tether/tls/tetherd.crt
+    key_file: /etc/tether/tls/tetherd.key
+    client_ca_file: /etc/tether/tls/clients-ca.crt   # mutual TLS: fleet clients only
+  tokens_file: /etc/tether/tokens                    # "role token" lines, 0600
 
 operator_store:
   kind: postgres            # sqlite (the default; `database:` above) | postgres

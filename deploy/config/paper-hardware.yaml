@@ -94,6 +94,12 @@ identity:
 
 service:
   listen: 0.0.0.0:50051
+  # Reachable from the network: TLS and tokens (docs/security.md).
+  tls:
+    cert_file: /etc/tether/tls/tetherd.crt
+    key_file: /etc/tether/tls/tetherd.key
+    client_ca_file: /etc/tether/tls/clients-ca.crt   # mutual TLS: fleet clients only
+  tokens_file: /etc/tether/tokens                    # "role token" lines, 0600
   max_streams: 64
   max_message_bytes: 4194304
   max_rate_hz_default: 0

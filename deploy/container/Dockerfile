@@ -36,4 +36,5 @@ EXPOSE 50051
 # gRPC health (grpc.health.v1) is served; probe it with grpc_health_probe or
 # the Kubernetes grpc probe.
 ENTRYPOINT ["/usr/local/bin/tetherd"]
-CMD ["--listen", "0.0.0.0:50051"]
+# 0.0.0.0 needs service.tls in the mounted config (or allow_insecure_remote).
+CMD ["--config", "/etc/tether/tetherd.yaml", "--listen", "0.0.0.0:50051"]

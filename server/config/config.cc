@@ -906,7 +906,22 @@ void ReadRoot(Context& ctx, const YAML::Node& root, TetherConfig* out) {
                {"max_message_bytes", Integer(ctx, &s.max_message_bytes, Range::AtLeast(1))},
                {"max_rate_hz_default", Number(ctx, &s.max_rate_hz_default, Range::NonNegative())},
                {"heartbeat_ms",
-                DurationIn(ctx, &s.heartbeat, absl::Milliseconds(1), Range::Positive())}});
+                DurationIn(ctx, &s.heartbeat, absl::Milliseconds(1), Range::Positive())},
+               {"tls",
+                [&](const YAML::Node& tn, const std::string& tp) {
+                  ReadMap(ctx, tn, tp,
+                          {{"cert_file", String(ctx, &s.tls.cert_file, false)},
+                           {"key_file", String(ctx, &s.tls.key_file, false)},
+                           {"client_ca_file", String(ctx, &s.tls.client_ca_file, true)}});
+                  if (s.tls.cert_file.empty() != s.tls.key_file.empty()) {
+                    ctx.Add(tn.Mark(), tp, "cert_file and key_file go together");
+                  }
+                  if (!s.tls.client_ca_file.empty() && s.tls.cert_file.empty()) {
+                    ctx.Add(tn.Mark(), tp + ".client_ca_file", "needs cert_file and key_file");
+                  }
+                }},
+               {"tokens_file", String(ctx, &s.tokens_file, true)},
+               {"allow_insecure_remote", Boolean(ctx, &s.allow_insecure_remote)}});
         }},
        {"perception",
         [&](const YAML::Node& n, const std::string& p) {

@@ -33,8 +33,22 @@ struct SimulatorConfig {
   double duration_s = 0.0;           // 0 = loop forever
 };
 
+// TLS for the gRPC port: server certificate and key (PEM); with a client CA,
+// mutual TLS (clients must present a certificate it signed).
+struct TlsConfig {
+  std::string cert_file;
+  std::string key_file;
+  std::string client_ca_file;  // "" = server-side TLS only
+  bool enabled() const { return !cert_file.empty(); }
+};
+
 struct ServiceConfig {
   std::string listen = "127.0.0.1:50051";
+  TlsConfig tls;
+  // "role token" lines (viewer | controller | admin); "" = no token checks.
+  std::string tokens_file;
+  // Without TLS tetherd listens only on loopback unless this is set.
+  bool allow_insecure_remote = false;
   int max_streams = 256;                  // concurrent server streams
   int max_message_bytes = 4 * 1024 * 1024;
   double max_rate_hz_default = 0.0;       // 0 = every update

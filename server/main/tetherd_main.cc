@@ -17,10 +17,12 @@
 #include <memory>
 #include <sstream>
 #include <thread>
+#include <tuple>
 
 #include "absl/flags/flag.h"
 #include "absl/flags/parse.h"
 #include "absl/flags/usage.h"
+#include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "grpc/health/v1/health.pb.h"
 #include "grpcpp/ext/proto_server_reflection_plugin.h"
@@ -52,6 +54,27 @@ constexpr char kSimOperatorId[] = "sim-operator";
 int Fail(const std::string& message) {
   std::cerr << "tetherd: " << message << "\n";
   return 2;
+}
+
+// A non-empty PEM file.
+bool ReadPem(const std::string& path, std::string* out) {
+  std::ifstream in(path);
+  if (!in) return false;
+  std::stringstream text;
+  text << in.rdbuf();
+  *out = text.str();
+  return absl::StrContains(*out, "-----BEGIN ");
+}
+
+// Whether only this host can reach `address` (host:port).
+bool IsLoopbackAddress(const std::string& address) {
+  const size_t colon = address.rfind(':');
+  std::string host = colon == std::string::npos ? address : address.substr(0, colon);
+  if (absl::StartsWith(host, "[") && absl::EndsWith(host, "]")) {
+    host = host.substr(1, host.size() - 2);
+  }
+  return host == "localhost" || host == "::1" || absl::StartsWith(host, "127.") ||
+         absl::StartsWith(address, "unix:");
 }
 
 std::string ReadFile(const std::string& path) {
@@ -186,7 +209,44 @@ int Main(int argc, char** argv) {
   std::cout << "tetherd: perception " << (*perception)->Describe() << "\n";
   service::ImageAnalyser images(std::move(*perception));
 
+  // Who may connect: TLS (mutual with a client CA) and bearer tokens.
+  std::shared_ptr<grpc::ServerCredentials> credentials = grpc::InsecureServerCredentials();
+  if (const config::TlsConfig& tls = config.service.tls; tls.enabled()) {
+    grpc::SslServerCredentialsOptions ssl(
+        tls.client_ca_file.empty() ? GRPC_SSL_DONT_REQUEST_CLIENT_CERTIFICATE
+                                   : GRPC_SSL_REQUEST_AND_REQUIRE_CLIENT_CERTIFICATE_AND_VERIFY);
+    std::string cert, key, ca;
+    for (auto [field, path, out] : {std::tuple{"cert_file", &tls.cert_file, &cert},
+                                    std::tuple{"key_file", &tls.key_file, &key},
+                                    std::tuple{"client_ca_file", &tls.client_ca_file, &ca}}) {
+      if (path->empty()) continue;
+      if (!ReadPem(*path, out)) {
+        return Fail(absl::StrCat("service.tls.", field, ": cannot read a PEM file at ", *path));
+      }
+    }
+    ssl.pem_key_cert_pairs.push_back({key, cert});
+    ssl.pem_root_certs = ca;
+    credentials = grpc::SslServerCredentials(ssl);
+  } else if (!IsLoopbackAddress(config.service.listen)) {
+    if (!config.service.allow_insecure_remote) {
+      return Fail(absl::StrCat("service.listen: ", config.service.listen,
+                               " is reachable from other hosts and TLS is off: set service.tls, "
+                               "or service.allow_insecure_remote: true to accept that"));
+    }
+    std::cerr << "tetherd: WARNING: serving without TLS on " << config.service.listen
+              << ": anyone on the network can watch, and with a token that travels in clear, "
+                 "steer the robot\n";
+  }
+
   service::ServiceOptions service_options;
+  if (!config.service.tokens_file.empty()) {
+    auto auth = service::TokenAuthorizer::FromFile(config.service.tokens_file);
+    if (!auth.ok()) return Fail(std::string(auth.status().message()));
+    service_options.auth = std::move(*auth);
+    if (!config.service.tls.enabled()) {
+      std::cerr << "tetherd: note: tokens without TLS travel in clear (loopback only here)\n";
+    }
+  }
   service_options.max_streams = config.service.max_streams;
   service_options.heartbeat = config.service.heartbeat;
   service_options.identity = config.identity;
@@ -199,7 +259,7 @@ int Main(int argc, char** argv) {
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();
   grpc::ServerBuilder builder;
   int port = 0;
-  builder.AddListeningPort(config.service.listen, grpc::InsecureServerCredentials(), &port);
+  builder.AddListeningPort(config.service.listen, credentials, &port);
   builder.SetMaxReceiveMessageSize(config.service.max_message_bytes);
   builder.SetMaxSendMessageSize(config.service.max_message_bytes);
   builder.RegisterService(&tracker);

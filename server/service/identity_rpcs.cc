@@ -335,6 +335,9 @@ void TrackerService::OnDetections(const PersonDetections& detections) {
 
 grpc::ServerWriteReactor<v1::EnrollmentProgress>* TrackerService::EnrollOperator(
     grpc::CallbackServerContext* ctx, const v1::EnrollOperatorRequest* req) {
+  if (auto denied = Authorize(ctx, Role::kAdmin, "EnrollOperator")) {
+    return new RejectedWriter<v1::EnrollmentProgress>(*denied);
+  }
   using Rejected = RejectedWriter<v1::EnrollmentProgress>;
   auto id = identity::ParseOperatorName(req->name(), "name");
   if (!id.ok()) return new Rejected(ToGrpc(id.status()));
@@ -437,6 +440,9 @@ class UploadReader final : public grpc::ServerReadReactor<v1::UploadEnrollmentIm
 
 grpc::ServerReadReactor<v1::UploadEnrollmentImagesRequest>* TrackerService::UploadEnrollmentImages(
     grpc::CallbackServerContext* ctx, v1::Operator* resp) {
+  if (auto denied = Authorize(ctx, Role::kAdmin, "UploadEnrollmentImages")) {
+    return new RejectedReader<v1::UploadEnrollmentImagesRequest>(*denied);
+  }
   using Rejected = RejectedReader<v1::UploadEnrollmentImagesRequest>;
   if (images_ == nullptr) {
     return new Rejected(grpc::Status(grpc::StatusCode::FAILED_PRECONDITION,
@@ -450,6 +456,7 @@ grpc::ServerReadReactor<v1::UploadEnrollmentImagesRequest>* TrackerService::Uplo
 grpc::ServerUnaryReactor* TrackerService::IdentifyImage(grpc::CallbackServerContext* ctx,
                                                         const v1::IdentifyImageRequest* req,
                                                         v1::IdentifyImageResponse* resp) {
+  if (auto denied = Authorize(ctx, Role::kViewer, "IdentifyImage")) return Reply(ctx, *denied);
   if (images_ == nullptr) {
     return Reply(ctx, grpc::Status(grpc::StatusCode::FAILED_PRECONDITION,
                                    "perception is not configured on this server"));

@@ -307,6 +307,9 @@ void TrackerService::OnTick(absl::Time) {
 
 grpc::ServerWriteReactor<v1::TargetPose>* TrackerService::StreamTargetPose(
     grpc::CallbackServerContext* ctx, const v1::StreamTargetPoseRequest* req) {
+  if (auto denied = Authorize(ctx, Role::kViewer, "StreamTargetPose")) {
+    return new RejectedWriter<v1::TargetPose>(*denied);
+  }
   auto period = MinPeriod(req->max_rate_hz());
   if (!period.ok()) return new RejectedWriter<v1::TargetPose>(ToGrpc(period.status()));
   grpc::Status admitted = AdmitStream();
@@ -319,6 +322,9 @@ grpc::ServerWriteReactor<v1::TargetPose>* TrackerService::StreamTargetPose(
 
 grpc::ServerWriteReactor<v1::StreamTracksResponse>* TrackerService::StreamTracks(
     grpc::CallbackServerContext* ctx, const v1::StreamTracksRequest* req) {
+  if (auto denied = Authorize(ctx, Role::kViewer, "StreamTracks")) {
+    return new RejectedWriter<v1::StreamTracksResponse>(*denied);
+  }
   auto period = MinPeriod(req->max_rate_hz());
   if (!period.ok()) return new RejectedWriter<v1::StreamTracksResponse>(ToGrpc(period.status()));
   grpc::Status admitted = AdmitStream();
@@ -339,6 +345,7 @@ grpc::ServerWriteReactor<v1::StreamTracksResponse>* TrackerService::StreamTracks
 grpc::ServerUnaryReactor* TrackerService::CreateOperator(grpc::CallbackServerContext* ctx,
                                                          const v1::CreateOperatorRequest* req,
                                                          v1::Operator* resp) {
+  if (auto denied = Authorize(ctx, Role::kAdmin, "CreateOperator")) return Reply(ctx, *denied);
   absl::Status s = identity::ValidateOperatorId(req->operator_id(), "operator_id");
   if (!s.ok()) return Reply(ctx, ToGrpc(s));
   const std::string& display = req->operator_().display_name();
@@ -358,6 +365,7 @@ grpc::ServerUnaryReactor* TrackerService::CreateOperator(grpc::CallbackServerCon
 grpc::ServerUnaryReactor* TrackerService::GetOperator(grpc::CallbackServerContext* ctx,
                                                       const v1::GetOperatorRequest* req,
                                                       v1::Operator* resp) {
+  if (auto denied = Authorize(ctx, Role::kViewer, "GetOperator")) return Reply(ctx, *denied);
   auto id = identity::ParseOperatorName(req->name(), "name");
   if (!id.ok()) return Reply(ctx, ToGrpc(id.status()));
   auto record = operators_->Get(*id);
@@ -369,6 +377,7 @@ grpc::ServerUnaryReactor* TrackerService::GetOperator(grpc::CallbackServerContex
 grpc::ServerUnaryReactor* TrackerService::ListOperators(grpc::CallbackServerContext* ctx,
                                                         const v1::ListOperatorsRequest* req,
                                                         v1::ListOperatorsResponse* resp) {
+  if (auto denied = Authorize(ctx, Role::kViewer, "ListOperators")) return Reply(ctx, *denied);
   if (req->page_size() < 0 || req->page_size() > kMaxPageSize) {
     return Reply(ctx, Invalid(absl::StrCat("page_size: must be 0-", kMaxPageSize, ", got ",
                                            req->page_size())));
@@ -392,6 +401,7 @@ grpc::ServerUnaryReactor* TrackerService::ListOperators(grpc::CallbackServerCont
 grpc::ServerUnaryReactor* TrackerService::DeleteOperator(grpc::CallbackServerContext* ctx,
                                                          const v1::DeleteOperatorRequest* req,
                                                          google::protobuf::Empty*) {
+  if (auto denied = Authorize(ctx, Role::kAdmin, "DeleteOperator")) return Reply(ctx, *denied);
   auto id = identity::ParseOperatorName(req->name(), "name");
   if (!id.ok()) return Reply(ctx, ToGrpc(id.status()));
   absl::Status s = operators_->Delete(*id);
@@ -407,6 +417,7 @@ grpc::ServerUnaryReactor* TrackerService::DeleteOperator(grpc::CallbackServerCon
 grpc::ServerUnaryReactor* TrackerService::ListTracks(grpc::CallbackServerContext* ctx,
                                                      const v1::ListTracksRequest*,
                                                      v1::ListTracksResponse* resp) {
+  if (auto denied = Authorize(ctx, Role::kViewer, "ListTracks")) return Reply(ctx, *denied);
   for (const TrackEstimate& t : engine_->Tracks()) protoconv::ToProto(t, resp->add_tracks());
   *resp->mutable_measurement_time() = protoconv::ToProto(engine_->Now());
   return Reply(ctx, grpc::Status::OK);
@@ -428,6 +439,7 @@ v1::Target TrackerService::CurrentTarget() const {
 grpc::ServerUnaryReactor* TrackerService::SetTarget(grpc::CallbackServerContext* ctx,
                                                     const v1::SetTargetRequest* req,
                                                     v1::Target* resp) {
+  if (auto denied = Authorize(ctx, Role::kController, "SetTarget")) return Reply(ctx, *denied);
   auto id = identity::ParseOperatorName(req->operator_(), "operator");
   if (!id.ok()) return Reply(ctx, ToGrpc(id.status()));
   auto record = operators_->Get(*id);
@@ -439,6 +451,7 @@ grpc::ServerUnaryReactor* TrackerService::SetTarget(grpc::CallbackServerContext*
 
 grpc::ServerUnaryReactor* TrackerService::GetTarget(grpc::CallbackServerContext* ctx,
                                                     const v1::GetTargetRequest*, v1::Target* resp) {
+  if (auto denied = Authorize(ctx, Role::kViewer, "GetTarget")) return Reply(ctx, *denied);
   *resp = CurrentTarget();
   return Reply(ctx, grpc::Status::OK);
 }
@@ -446,6 +459,7 @@ grpc::ServerUnaryReactor* TrackerService::GetTarget(grpc::CallbackServerContext*
 grpc::ServerUnaryReactor* TrackerService::ClearTarget(grpc::CallbackServerContext* ctx,
                                                       const v1::ClearTargetRequest*,
                                                       v1::Target* resp) {
+  if (auto denied = Authorize(ctx, Role::kController, "ClearTarget")) return Reply(ctx, *denied);
   engine_->SetTarget("");
   *resp = CurrentTarget();
   return Reply(ctx, grpc::Status::OK);
@@ -533,12 +547,16 @@ v1::SensorStatus::State SensorState(const SensorStatusSnapshot& s, absl::Time no
 
 grpc::ServerReadReactor<v1::OdometrySample>* TrackerService::PublishOdometry(
     grpc::CallbackServerContext* ctx, v1::PublishOdometryResponse* resp) {
+  if (auto denied = Authorize(ctx, Role::kController, "PublishOdometry")) {
+    return new RejectedReader<v1::OdometrySample>(*denied);
+  }
   return new OdometryReader(engine_, resp);
 }
 
 grpc::ServerUnaryReactor* TrackerService::GetSystemStatus(grpc::CallbackServerContext* ctx,
                                                           const v1::GetSystemStatusRequest*,
                                                           v1::SystemStatus* resp) {
+  if (auto denied = Authorize(ctx, Role::kViewer, "GetSystemStatus")) return Reply(ctx, *denied);
   const EngineStatus status = engine_->Status();
   const absl::Time now = engine_->Now();
   resp->set_version(options_.version);

@@ -12,12 +12,14 @@
 // Thread-safe: RPC handlers run on gRPC threads, observer calls on the engine
 // thread.
 
+#include <optional>
 #include <memory>
 #include <set>
 #include <string>
 
 #include "absl/synchronization/mutex.h"
 #include "server/engine/engine.h"
+#include "server/service/auth.h"
 #include "server/identity/operator_store.h"
 #include "server/service/image_analysis.h"
 #include "tether/v1/tracker.grpc.pb.h"
@@ -36,6 +38,8 @@ struct ServiceOptions {
   int min_face_px = 40;               // face box height, as for photos
   double min_face_sharpness = 20.0;   // variance of the Laplacian at 112x112, as for photos
   std::string version = TETHER_VERSION;
+  // Bearer tokens and their roles (auth.h); default: every call allowed.
+  TokenAuthorizer auth;
   absl::Duration heartbeat = absl::Seconds(1);
 };
 
@@ -60,6 +64,15 @@ class TrackerService final : public v1::Tracker::CallbackService, public EngineO
   void OnTrackChanges(const std::vector<TrackEstimate>& changes) override;
   void OnTick(absl::Time now) override;
   void OnDetections(const PersonDetections& detections) override;
+
+  // The caller's token against the role `method` needs: the error to reply
+  // with, or nothing when the call may go on.
+  std::optional<grpc::Status> Authorize(grpc::CallbackServerContext* ctx, Role needed,
+                                        const char* method) const {
+    grpc::Status s = options_.auth.Check(*ctx, needed, method);
+    if (s.ok()) return std::nullopt;
+    return s;
+  }
 
   // Sends every enrolled operator's templates to the engine (the tracks'
   // identities). Called at start and after every change to the store.
