@@ -921,7 +921,12 @@ void ReadRoot(Context& ctx, const YAML::Node& root, TetherConfig* out) {
                   }
                 }},
                {"tokens_file", String(ctx, &s.tokens_file, true)},
-               {"allow_insecure_remote", Boolean(ctx, &s.allow_insecure_remote)}});
+               {"allow_insecure_remote", Boolean(ctx, &s.allow_insecure_remote)},
+               {"heavy_rpc_rate_hz", Number(ctx, &s.heavy_rpc_rate_hz, Range::NonNegative())},
+               {"heavy_rpc_burst", Number(ctx, &s.heavy_rpc_burst, Range::AtLeast(1))},
+               {"max_memory_bytes",
+                Integer(ctx, &s.max_memory_bytes, Range::AtLeast(16 << 20))},
+               {"max_threads", Integer(ctx, &s.max_threads, Range::Closed(4, 4096))}});
         }},
        {"perception",
         [&](const YAML::Node& n, const std::string& p) {

@@ -49,6 +49,12 @@ struct ServiceConfig {
   std::string tokens_file;
   // Without TLS tetherd listens only on loopback unless this is set.
   bool allow_insecure_remote = false;
+  // IdentifyImage + UploadEnrollmentImages, server-wide (0 = unlimited).
+  double heavy_rpc_rate_hz = 10.0;
+  double heavy_rpc_burst = 30.0;
+  // gRPC ResourceQuota: the server's buffer memory and threads.
+  int64_t max_memory_bytes = 256 << 20;
+  int max_threads = 64;
   int max_streams = 256;                  // concurrent server streams
   int max_message_bytes = 4 * 1024 * 1024;
   double max_rate_hz_default = 0.0;       // 0 = every update

@@ -23,6 +23,8 @@
 #include "absl/flags/parse.h"
 #include "absl/flags/usage.h"
 #include "absl/strings/match.h"
+#include "grpcpp/resource_quota.h"
+#include "absl/synchronization/mutex.h"
 #include "absl/strings/str_cat.h"
 #include "grpc/health/v1/health.pb.h"
 #include "grpcpp/ext/proto_server_reflection_plugin.h"
@@ -85,6 +87,9 @@ std::string ReadFile(const std::string& path) {
 }
 
 int Main(int argc, char** argv) {
+  // Debian's Abseil checks every mutex acquisition for lock-order cycles: a
+  // measured ~5 % of the server's time under load (docs/performance.md).
+  absl::SetMutexDeadlockDetectionMode(absl::OnDeadlockCycle::kIgnore);
   absl::SetProgramUsageMessage(
       "the Tether service: tetherd [--config FILE] [--listen ADDR] [--record FILE] [--replay FILE]");
   absl::ParseCommandLine(argc, argv);
@@ -239,6 +244,8 @@ int Main(int argc, char** argv) {
   }
 
   service::ServiceOptions service_options;
+  service_options.heavy_rpc_rate_hz = config.service.heavy_rpc_rate_hz;
+  service_options.heavy_rpc_burst = config.service.heavy_rpc_burst;
   if (!config.service.tokens_file.empty()) {
     auto auth = service::TokenAuthorizer::FromFile(config.service.tokens_file);
     if (!auth.ok()) return Fail(std::string(auth.status().message()));
@@ -260,6 +267,12 @@ int Main(int argc, char** argv) {
   grpc::ServerBuilder builder;
   int port = 0;
   builder.AddListeningPort(config.service.listen, credentials, &port);
+  // Bounded buffer memory and threads: a flood of clients gets
+  // RESOURCE_EXHAUSTED, not the robot's memory.
+  grpc::ResourceQuota quota("tetherd");
+  quota.Resize(static_cast<size_t>(config.service.max_memory_bytes));
+  quota.SetMaxThreads(config.service.max_threads);
+  builder.SetResourceQuota(quota);
   builder.SetMaxReceiveMessageSize(config.service.max_message_bytes);
   builder.SetMaxSendMessageSize(config.service.max_message_bytes);
   builder.RegisterService(&tracker);

@@ -444,6 +444,7 @@ grpc::ServerReadReactor<v1::UploadEnrollmentImagesRequest>* TrackerService::Uplo
     return new RejectedReader<v1::UploadEnrollmentImagesRequest>(*denied);
   }
   using Rejected = RejectedReader<v1::UploadEnrollmentImagesRequest>;
+  if (auto busy = AdmitHeavy("UploadEnrollmentImages")) return new Rejected(*busy);
   if (images_ == nullptr) {
     return new Rejected(grpc::Status(grpc::StatusCode::FAILED_PRECONDITION,
                                      "perception is not configured on this server"));
@@ -453,10 +454,19 @@ grpc::ServerReadReactor<v1::UploadEnrollmentImagesRequest>* TrackerService::Uplo
 
 // ------------------------------------------------------------ IdentifyImage
 
+std::optional<grpc::Status> TrackerService::AdmitHeavy(const char* method) {
+  if (heavy_rpcs_.TryAcquire(absl::Now())) return std::nullopt;
+  return grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
+                      absl::StrCat(method, ": rate limit of ", heavy_rpcs_.rate_hz(),
+                                   " image calls a second reached (service.heavy_rpc_rate_hz); "
+                                   "retry later"));
+}
+
 grpc::ServerUnaryReactor* TrackerService::IdentifyImage(grpc::CallbackServerContext* ctx,
                                                         const v1::IdentifyImageRequest* req,
                                                         v1::IdentifyImageResponse* resp) {
   if (auto denied = Authorize(ctx, Role::kViewer, "IdentifyImage")) return Reply(ctx, *denied);
+  if (auto busy = AdmitHeavy("IdentifyImage")) return Reply(ctx, *busy);
   if (images_ == nullptr) {
     return Reply(ctx, grpc::Status(grpc::StatusCode::FAILED_PRECONDITION,
                                    "perception is not configured on this server"));

@@ -230,7 +230,11 @@ class TracksStream final : public ConflatingWriter<v1::StreamTracksResponse> {
 
 TrackerService::TrackerService(Engine* engine, identity::OperatorStoreInterface* operators,
                                ServiceOptions options, ImageAnalyser* images)
-    : engine_(engine), operators_(operators), options_(std::move(options)), images_(images) {
+    : engine_(engine),
+      operators_(operators),
+      options_(std::move(options)),
+      images_(images),
+      heavy_rpcs_(options_.heavy_rpc_rate_hz, options_.heavy_rpc_burst) {
   RefreshGallery();
 }
 

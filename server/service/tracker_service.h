@@ -20,6 +20,7 @@
 #include "absl/synchronization/mutex.h"
 #include "server/engine/engine.h"
 #include "server/service/auth.h"
+#include "server/service/rate_limiter.h"
 #include "server/identity/operator_store.h"
 #include "server/service/image_analysis.h"
 #include "tether/v1/tracker.grpc.pb.h"
@@ -40,6 +41,10 @@ struct ServiceOptions {
   std::string version = TETHER_VERSION;
   // Bearer tokens and their roles (auth.h); default: every call allowed.
   TokenAuthorizer auth;
+  // IdentifyImage and UploadEnrollmentImages together (perception per image):
+  // calls a second and burst, server-wide; 0 = unlimited.
+  double heavy_rpc_rate_hz = 10.0;
+  double heavy_rpc_burst = 30.0;
   absl::Duration heartbeat = absl::Seconds(1);
 };
 
@@ -67,6 +72,8 @@ class TrackerService final : public v1::Tracker::CallbackService, public EngineO
 
   // The caller's token against the role `method` needs: the error to reply
   // with, or nothing when the call may go on.
+  // RESOURCE_EXHAUSTED when the heavy RPCs' rate limit is used up.
+  std::optional<grpc::Status> AdmitHeavy(const char* method);
   std::optional<grpc::Status> Authorize(grpc::CallbackServerContext* ctx, Role needed,
                                         const char* method) const {
     grpc::Status s = options_.auth.Check(*ctx, needed, method);
@@ -137,6 +144,7 @@ class TrackerService final : public v1::Tracker::CallbackService, public EngineO
   identity::OperatorStoreInterface* operators_;
   const ServiceOptions options_;
   ImageAnalyser* images_;
+  RateLimiter heavy_rpcs_;
 
   mutable absl::Mutex mu_;
   bool shutting_down_ ABSL_GUARDED_BY(mu_) = false;

@@ -166,3 +166,23 @@ def test_tokens_file_must_be_private(start_tetherd, tmp_path):
     server = start_tetherd(config=f"service:\n  tokens_file: {tokens}\n", wait=False)
     assert server.wait(20) not in (None, 0)
     assert "readable by group or others" in server.logs(), server.logs()
+
+
+def test_heavy_rpcs_are_rate_limited(start_tetherd):
+    server = start_tetherd(config="service:\n  heavy_rpc_rate_hz: 0.5\n  heavy_rpc_burst: 2\n")
+    client = server.client()
+    codes = []
+    for _ in range(4):
+        try:
+            client.stub.IdentifyImage(pb.IdentifyImageRequest(image=b"not an image"), timeout=5)
+            codes.append(grpc.StatusCode.OK)
+        except grpc.RpcError as e:
+            codes.append(e.code())
+            last = e
+    # Two calls are admitted (and rejected for their bad image); then the bucket is empty.
+    assert codes[:2] == [grpc.StatusCode.INVALID_ARGUMENT] * 2, codes
+    assert codes[2:] == [grpc.StatusCode.RESOURCE_EXHAUSTED] * 2, codes
+    assert "rate limit" in last.details() and "heavy_rpc_rate_hz" in last.details()
+    # Other RPCs are not limited.
+    for _ in range(20):
+        client.system_status()
