@@ -236,8 +236,8 @@ void Engine::PublishSnapshot() {
     s.fusion_rejections = pipeline_.fusion_rejections();
     s.late_measurements = queue_.late();
   }
-  s.sensors.push_back({"uwb", uwb, Rate(&uwb_times_)});
-  s.sensors.push_back({"camera", camera, Rate(&camera_times_)});
+  s.sensors.push_back({"uwb", uwb, Rate(&uwb_times_), std::nullopt});
+  s.sensors.push_back({"camera", camera, Rate(&camera_times_), std::nullopt});
   for (SourceSensorHealth& h : source_->SensorHealth()) {
     for (SensorStatusSnapshot& sensor : s.sensors) {
       if (sensor.id == h.id) sensor.driver = std::move(h);
