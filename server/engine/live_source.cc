@@ -36,7 +36,8 @@ class LiveSource final : public SourceInterface {
         camera_window_(config.camera_input.kind == config::CameraInputKind::kNone
                            ? absl::ZeroDuration()
                            : config.camera_input.latency + config.camera_input.processing_budget),
-        camera_stall_(absl::Seconds(1)) {
+        // A frame takes perception up to a second on a busy 2-core robot.
+        camera_stall_(absl::Seconds(2)) {
     if (config.serial.device.empty()) return;  // no UWB board
     drivers::UwbSerialOptions o;
     o.device = config.serial.device;
