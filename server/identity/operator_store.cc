@@ -1,6 +1,8 @@
 #include "server/identity/operator_store.h"
 
 #include <algorithm>
+#include <cstdint>
+#include <cstring>
 
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
@@ -90,6 +92,28 @@ absl::Status InMemoryOperatorStore::Delete(const std::string& id) {
   if (it == records_.end()) return absl::NotFoundError(absl::StrCat("operator \"", id, "\" not found"));
   records_.erase(it);
   return absl::OkStatus();
+}
+
+std::string EncodeTemplate(const std::vector<float>& v) {
+  std::string out(v.size() * 4, '\0');
+  for (size_t i = 0; i < v.size(); ++i) {
+    uint32_t u = 0;
+    std::memcpy(&u, &v[i], 4);
+    for (int b = 0; b < 4; ++b) out[4 * i + b] = static_cast<char>((u >> (8 * b)) & 0xff);
+  }
+  return out;
+}
+
+std::vector<float> DecodeTemplate(absl::string_view bytes) {
+  std::vector<float> v(bytes.size() / 4);
+  for (size_t i = 0; i < v.size(); ++i) {
+    uint32_t u = 0;
+    for (int b = 0; b < 4; ++b) {
+      u |= static_cast<uint32_t>(static_cast<unsigned char>(bytes[4 * i + b])) << (8 * b);
+    }
+    std::memcpy(&v[i], &u, 4);
+  }
+  return v;
 }
 
 }  // namespace tether::identity

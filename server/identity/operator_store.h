@@ -13,6 +13,8 @@
 #include "absl/synchronization/mutex.h"
 #include "absl/time/time.h"
 
+#include "absl/strings/string_view.h"
+
 namespace tether::identity {
 
 struct OperatorRecord {
@@ -67,5 +69,11 @@ absl::Status ValidateOperatorId(const std::string& id, const std::string& field)
 // "operators/{id}" -> id, or INVALID_ARGUMENT naming `field`.
 absl::StatusOr<std::string> ParseOperatorName(const std::string& name, const std::string& field);
 std::string OperatorName(const std::string& id);
+
+// A template as stored: float32 little-endian, 4 bytes per value, whatever
+// the host's byte order (the SQLite file and the fleet registry share it).
+std::string EncodeTemplate(const std::vector<float>& v);
+// The inverse; a trailing partial value is ignored.
+std::vector<float> DecodeTemplate(absl::string_view bytes);
 
 }  // namespace tether::identity

@@ -48,28 +48,6 @@ std::string Describe(PGconn* conn) {
                       " dbname=", db != nullptr ? db : "?");
 }
 
-std::string EncodeFloats(const std::vector<float>& v) {
-  std::string out(v.size() * 4, '\0');
-  for (size_t i = 0; i < v.size(); ++i) {
-    uint32_t u = 0;
-    std::memcpy(&u, &v[i], 4);
-    for (int b = 0; b < 4; ++b) out[4 * i + b] = static_cast<char>((u >> (8 * b)) & 0xff);
-  }
-  return out;
-}
-
-std::vector<float> DecodeFloats(absl::string_view bytes) {
-  std::vector<float> v(bytes.size() / 4);
-  for (size_t i = 0; i < v.size(); ++i) {
-    uint32_t u = 0;
-    for (int b = 0; b < 4; ++b) {
-      u |= static_cast<uint32_t>(static_cast<unsigned char>(bytes[4 * i + b])) << (8 * b);
-    }
-    std::memcpy(&v[i], &u, 4);
-  }
-  return v;
-}
-
 // A query result (binary format), freed on destruction.
 class Result {
  public:
@@ -237,7 +215,7 @@ absl::Status InsertTemplates(const Conn& conn, const std::string& id,
                                       .Text(kind)
                                       .Int(seq++)
                                       .Int(static_cast<int64_t>(t.size()))
-                                      .Binary(EncodeFloats(t)),
+                                      .Binary(EncodeTemplate(t)),
                                   absl::StrCat("cannot store a template of operator \"", id, "\"")));
     }
   }
@@ -295,7 +273,7 @@ absl::StatusOr<std::vector<OperatorRecord>> ReadRecords(const Conn& conn, const 
                                               t.Int(i, 2), ") is ", bytes.size(),
                                               " bytes, expected 4 x dim ", dim));
     }
-    (kind == "face" ? r.face_templates : r.body_templates).push_back(DecodeFloats(bytes));
+    (kind == "face" ? r.face_templates : r.body_templates).push_back(DecodeTemplate(bytes));
   }
   ASSIGN_OR_RETURN(Result im,
                    conn.Query("SELECT operator_id, bytes FROM tether.images"
@@ -534,7 +512,7 @@ absl::StatusOr<OperatorRecord> PostgresOperatorStore::Get(const std::string& id)
         return absl::DataLossError(absl::StrCat("operator \"", id, "\": ", kind, " template (seq ",
                                                 t.Int(i, 1), ") is malformed"));
       }
-      (kind == "face" ? r.face_templates : r.body_templates).push_back(DecodeFloats(bytes));
+      (kind == "face" ? r.face_templates : r.body_templates).push_back(DecodeTemplate(bytes));
     }
     ASSIGN_OR_RETURN(Result im, conn.Query("SELECT bytes FROM tether.images WHERE operator_id = $1"
                                            " ORDER BY seq",

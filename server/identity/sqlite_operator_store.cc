@@ -237,28 +237,6 @@ absl::StatusOr<int64_t> CountSchemaObjects(const Conn& conn) {
   return row ? s.ColumnInt64(0) : 0;
 }
 
-std::string EncodeFloats(const std::vector<float>& v) {
-  std::string out(v.size() * 4, '\0');
-  for (size_t i = 0; i < v.size(); ++i) {
-    uint32_t u = 0;
-    std::memcpy(&u, &v[i], 4);
-    for (int b = 0; b < 4; ++b) out[4 * i + b] = static_cast<char>((u >> (8 * b)) & 0xff);
-  }
-  return out;
-}
-
-std::vector<float> DecodeFloats(absl::string_view bytes) {
-  std::vector<float> v(bytes.size() / 4);
-  for (size_t i = 0; i < v.size(); ++i) {
-    uint32_t u = 0;
-    for (int b = 0; b < 4; ++b) {
-      u |= static_cast<uint32_t>(static_cast<unsigned char>(bytes[4 * i + b])) << (8 * b);
-    }
-    std::memcpy(&v[i], &u, 4);
-  }
-  return v;
-}
-
 // Creates the file 0600 before SQLite sees it (SQLite would use 0644 less the
 // umask); SQLite then gives the -wal and -shm files the database's mode.
 // Looser existing files are tightened.
@@ -457,7 +435,7 @@ absl::Status SqliteOperatorStore::InsertTemplatesLocked(
         next_seq("SELECT coalesce(max(seq) + 1, 0) FROM templates WHERE operator_id = ? AND kind = ?",
                  kind));
     for (const auto& t : *templates) {
-      const std::string bytes = EncodeFloats(t);
+      const std::string bytes = EncodeTemplate(t);
       insert_template.Reset();
       insert_template.Text(1, id)
           .Text(2, kind)
@@ -539,7 +517,7 @@ absl::StatusOr<OperatorRecord> SqliteOperatorStore::GetLocked(const std::string&
                                           dim));
       }
       (kind == "face" ? record.face_templates : record.body_templates)
-          .push_back(DecodeFloats(bytes));
+          .push_back(DecodeTemplate(bytes));
     }
   }
   {
