@@ -44,6 +44,29 @@ tether_library(NAME tether_camera_input
   DEPS opencv_imgcodecs yaml-cpp ${realsense_deps})
 target_include_directories(tether_camera_input SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
 
+# Without the library, the driver is still compiled (not linked) against the
+# librealsense2 headers that scripts/fetch-realsense-headers takes from npm,
+# so it keeps compiling against the real API (-Werror in CI). Not linked into
+# anything; docs/camera-input.md#realsense.
+set(TETHER_REALSENSE_HEADERS_DIR "${PROJECT_SOURCE_DIR}/third_party/librealsense2/include"
+    CACHE PATH "librealsense2 headers for the RealSense driver's compile check")
+if(NOT TETHER_HAVE_REALSENSE AND NOT TETHER_WITH_REALSENSE STREQUAL "OFF")
+  if(EXISTS "${TETHER_REALSENSE_HEADERS_DIR}/librealsense2/rs.hpp")
+    add_library(tether_realsense_compile_check OBJECT realsense_camera.cc)
+    target_include_directories(tether_realsense_compile_check SYSTEM PRIVATE
+        "${TETHER_REALSENSE_HEADERS_DIR}")
+    target_link_libraries(tether_realsense_compile_check PRIVATE
+        tether_perception tether_config tether_measurements tether_models tether_common
+        opencv_core absl::status absl::statusor absl::strings absl::time)
+    tether_set_warnings(tether_realsense_compile_check)
+    message(STATUS "camera_input: compiling the RealSense driver against the headers in "
+                   "${TETHER_REALSENSE_HEADERS_DIR} (compile check only, not linked)")
+  else()
+    message(STATUS "camera_input: no librealsense2 headers at ${TETHER_REALSENSE_HEADERS_DIR}; "
+                   "the RealSense driver is not compiled (scripts/fetch-realsense-headers)")
+  endif()
+endif()
+
 # Readers, association, intrinsics, time: no models or photos needed.
 tether_test(NAME camera_input_test
   SRCS intrinsics_test.cc rgbd_sequence_test.cc capture_time_test.cc camera_factory_test.cc

@@ -12,6 +12,7 @@
 #include <cmath>
 #include <cstdint>
 #include <optional>
+#include <type_traits>
 #include <utility>
 
 #include <librealsense2/rs.hpp>
@@ -25,6 +26,30 @@
 
 namespace tether::camera_input {
 namespace {
+
+// pipeline::try_wait_for_frames arrived in a later 2.x release than the
+// oldest headers the build checks against (2.13, docs/camera-input.md); there,
+// wait_for_frames(timeout) throws on timeout instead, and any error is read as
+// "no frames in time".
+template <typename Pipeline, typename = void>
+struct HasTryWaitForFrames : std::false_type {};
+template <typename Pipeline>
+struct HasTryWaitForFrames<Pipeline, std::void_t<decltype(std::declval<Pipeline&>().try_wait_for_frames(
+                                         std::declval<rs2::frameset*>(), 1u))>> : std::true_type {};
+
+template <typename Pipeline>
+bool WaitForFrames(Pipeline& pipe, rs2::frameset* frames, unsigned int timeout_ms) {
+  if constexpr (HasTryWaitForFrames<Pipeline>::value) {
+    return pipe.try_wait_for_frames(frames, timeout_ms);
+  } else {
+    try {
+      *frames = pipe.wait_for_frames(timeout_ms);
+      return true;
+    } catch (const rs2::error&) {
+      return false;
+    }
+  }
+}
 
 absl::Status FromRs2(const std::string& who, const rs2::error& e) {
   return absl::UnavailableError(absl::StrCat(who, ": librealsense2 ", e.get_failed_function(), "(",
@@ -116,7 +141,7 @@ class RealSenseCamera final : public CameraSourceInterface {
         rs2::frameset frames;
         const auto timeout_ms = static_cast<unsigned int>(
             std::max<int64_t>(1, absl::ToInt64Milliseconds(options_.timeout)));
-        if (!pipe_.try_wait_for_frames(&frames, timeout_ms)) {
+        if (!WaitForFrames(pipe_, &frames, timeout_ms)) {
           return absl::DeadlineExceededError(absl::StrCat(
               info_.name, ": no frames within ", absl::FormatDuration(options_.timeout)));
         }
