@@ -31,7 +31,7 @@ std::vector<std::string> KnownScenarios() {
 std::string EvaluateUsage() {
   return absl::StrCat(
       "Usage: tether evaluate [--scenario NAME ...] [--seed N] [--duration S]\n"
-      "                       [--config FILE] [--markdown FILE]\n"
+      "                       [--config FILE] [--markdown FILE] [--trace FILE]\n"
       "Runs simulator scenarios as fast as possible and prints one JSON object per\n"
       "scenario per line: sensor, per-frame fusion and tracker accuracy against the\n"
       "ground truth, and the accuracy targets (docs/accuracy.md).\n\n"
@@ -42,15 +42,18 @@ std::string EvaluateUsage() {
       "  --duration S     simulated seconds per scenario (default 60)\n"
       "  --config FILE    configuration file (default: the built-in defaults)\n"
       "  --markdown FILE  also write the whole report as Markdown\n"
+      "  --trace FILE     also write one CSV row per scored output (error, covariance,\n"
+      "                   NEES, state) for every estimator\n"
       "  --help           this text\n");
 }
 
 absl::StatusOr<EvaluateArgs> ParseEvaluateArgs(absl::Span<const std::string> args) {
   EvaluateArgs parsed;
-  bool seen_seed = false, seen_duration = false, seen_config = false, seen_markdown = false;
+  bool seen_seed = false, seen_duration = false, seen_config = false, seen_markdown = false,
+       seen_trace = false;
   ASSIGN_OR_RETURN(const tools::Flags flags,
                    tools::SplitFlags(args, {"--scenario", "--seed", "--duration", "--config",
-                                            "--markdown"}));
+                                            "--markdown", "--trace"}));
   parsed.help = flags.help;
   for (const tools::Flag& flag : flags.flags) {
     const std::string& name = flag.name;
@@ -90,6 +93,9 @@ absl::StatusOr<EvaluateArgs> ParseEvaluateArgs(absl::Span<const std::string> arg
     } else if (name == "--config") {
       if (absl::Status s = once(&seen_config); !s.ok()) return s;
       parsed.config_path = *value;
+    } else if (name == "--trace") {
+      if (absl::Status s = once(&seen_trace); !s.ok()) return s;
+      parsed.trace_path = *value;
     } else {
       if (absl::Status s = once(&seen_markdown); !s.ok()) return s;
       parsed.markdown_path = *value;
@@ -113,12 +119,23 @@ int RunEvaluateCommand(absl::Span<const std::string> args, std::ostream& out, st
   config::TetherConfig base;
   if (!config::LoadToolConfig("tether evaluate", parsed->config_path, err, &base)) return 2;
 
+  std::ofstream trace;
+  if (!parsed->trace_path.empty()) {
+    trace.open(parsed->trace_path, std::ios::binary | std::ios::trunc);
+    if (!trace) {
+      err << "tether evaluate: --trace " << parsed->trace_path << ": cannot write the file\n";
+      return 1;
+    }
+    trace << TraceHeader();
+  }
+
   std::vector<ScenarioResult> results;
   for (const std::string& scenario : parsed->scenarios) {
     EvaluationOptions options;
     options.scenario = scenario;
     options.seed = parsed->seed;
     options.duration_s = parsed->duration_s;
+    if (trace.is_open()) options.trace = &trace;
     absl::StatusOr<ScenarioResult> result = RunScenario(base, options);
     if (!result.ok()) {
       err << "tether evaluate: scenario " << scenario << ": " << result.status().message() << "\n";
@@ -127,6 +144,14 @@ int RunEvaluateCommand(absl::Span<const std::string> args, std::ostream& out, st
     out << ScenarioJson(*result) << "\n";
     out.flush();
     results.push_back(*std::move(result));
+  }
+
+  if (trace.is_open()) {
+    trace.close();
+    if (!trace) {
+      err << "tether evaluate: --trace " << parsed->trace_path << ": cannot write the file\n";
+      return 1;
+    }
   }
 
   if (!parsed->markdown_path.empty()) {

@@ -27,6 +27,7 @@ struct EvaluateArgs {
   double duration_s = 60.0;            // --duration S (> 0)
   std::string config_path;             // --config FILE ("" = DefaultConfig())
   std::string markdown_path;           // --markdown FILE ("" = none)
+  std::string trace_path;              // --trace FILE ("" = none): per-output CSV
   bool help = false;                   // --help / -h
 };
 

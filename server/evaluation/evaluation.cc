@@ -109,6 +109,10 @@ double ConsistencyAccumulator::coverage95() const {
   return count_ > 0 ? static_cast<double>(inside_) / static_cast<double>(count_) : kNaN;
 }
 
+std::string TraceHeader() {
+  return "scenario,estimator,t_s,state,truth_x_m,truth_y_m,error_x_m,error_y_m,p_xx,p_xy,p_yy,nees\n";
+}
+
 Identity ClassifyEstimate(const Eigen::Vector2d& p_R, const GroundTruth& truth, double radius_m) {
   Identity label = Identity::kNobody;
   double best = radius_m;
@@ -366,14 +370,32 @@ struct VisibilitySample {
   bool in_view;
 };
 
+// One trace row (TraceHeader()).
+void WriteTraceRow(std::ostream* trace, const std::string& scenario, const char* estimator,
+                   absl::Time start, const TargetEstimate& e, const Eigen::Vector2d& truth,
+                   const Eigen::Vector2d& error) {
+  const Eigen::Matrix2d& P = e.position->cov;
+  const Eigen::LDLT<Eigen::Matrix2d> ldlt(P);
+  const double nees = ldlt.info() == Eigen::Success ? error.dot(ldlt.solve(error)) : kNaN;
+  *trace << absl::StrFormat("%s,%s,%.6f,%s,%.6f,%.6f,%.6f,%.6f,%.9g,%.9g,%.9g,%.6g\n", scenario,
+                            estimator, absl::ToDoubleSeconds(e.measurement_time - start),
+                            TargetStateName(e.state), truth.x(), truth.y(), error.x(), error.y(),
+                            P(0, 0), P(0, 1), P(1, 1), nees);
+}
+
 EstimatorResult ScoreEstimator(const sim::Simulator& sim, const std::vector<Output>& outputs,
-                               const std::vector<VisibilitySample>& visibility) {
+                               const std::vector<VisibilitySample>& visibility,
+                               std::ostream* trace = nullptr, const std::string& scenario = "",
+                               const char* estimator = "") {
   EstimatorResult result;
   RmseAccumulator rmse;
   ConsistencyAccumulator consistency;
   SwitchCounter switches;
   ReacquisitionTimer reacquisition;
   StateCounter states;
+  std::array<ConsistencyAccumulator, kNumTargetStates> by_state;
+  std::array<double, kNumTargetStates> x_ratio_sum{}, y_ratio_sum{};
+  std::array<int64_t, kNumTargetStates> ratio_n{};
   for (const VisibilitySample& v : visibility) reacquisition.AddVisibility(v.t, v.in_view);
   for (const Output& o : outputs) {
     const TargetEstimate& e = o.estimate;
@@ -384,8 +406,21 @@ EstimatorResult ScoreEstimator(const sim::Simulator& sim, const std::vector<Outp
     const GroundTruth::Person* op = FindOperator(truth);
     if (op == nullptr) continue;
     const Eigen::Vector2d error = e.position->mean - op->p_R;
+    if (trace != nullptr) {
+      WriteTraceRow(trace, scenario, estimator, sim.start_time(), e, op->p_R, error);
+    }
     rmse.Add(error);
     consistency.Add(error, e.position->cov);
+    const int state = StateIndex(e.state);
+    if (state >= 0 && state < kNumTargetStates) {
+      by_state[state].Add(error, e.position->cov);
+      const Eigen::Matrix2d& P = e.position->cov;
+      if (P(0, 0) > 0.0 && P(1, 1) > 0.0 && std::isfinite(P(0, 0)) && std::isfinite(P(1, 1))) {
+        x_ratio_sum[state] += error.x() * error.x() / P(0, 0);
+        y_ratio_sum[state] += error.y() * error.y() / P(1, 1);
+        ++ratio_n[state];
+      }
+    }
     switches.Add(ClassifyEstimate(e.position->mean, truth, kIdentityRadiusM),
                  NearOperator(e.position->mean, truth, kIdentityRadiusM));
   }
@@ -400,6 +435,14 @@ EstimatorResult ScoreEstimator(const sim::Simulator& sim, const std::vector<Outp
   result.reacquisition = reacquisition.Compute();
   for (int i = 0; i < kNumTargetStates; ++i)
     result.time_in_state[i] = states.fraction(kAllStates[i]);
+  for (int i = 0; i < kNumTargetStates; ++i) {
+    StateConsistency& c = result.consistency_by_state[i];
+    c.consistency = ToConsistency(by_state[i]);
+    if (ratio_n[i] > 0) {
+      c.x_ratio = x_ratio_sum[i] / static_cast<double>(ratio_n[i]);
+      c.y_ratio = y_ratio_sum[i] / static_cast<double>(ratio_n[i]);
+    }
+  }
   return result;
 }
 
@@ -622,14 +665,16 @@ absl::StatusOr<ScenarioResult> RunScenario(const config::TetherConfig& base,
   result.uwb_only_los_nees = ToConsistency(uwb_alone_los.consistency);
   result.camera_only_nees = ToConsistency(camera_alone.consistency);
 
-  result.per_frame.estimator = ScoreEstimator(*sim, pipeline_outputs, visibility);
+  result.per_frame.estimator =
+      ScoreEstimator(*sim, pipeline_outputs, visibility, options.trace, options.scenario, "per_frame");
   const std::vector<absl::Time> paired = ScorePaired(*sim, pipeline_outputs, &result.per_frame);
   result.per_frame.late_measurements = queue.late();
 
   for (int v = 0; v < 2; ++v) {
     TrackerResult& tr = result.trackers[v];
     tr.variant = kVariantNames[v];
-    tr.estimator = ScoreEstimator(*sim, tracker_outputs[v], visibility);
+    tr.estimator = ScoreEstimator(*sim, tracker_outputs[v], visibility, options.trace,
+                                  options.scenario, v == 0 ? "tracker_ranges" : "tracker_closed_form");
     ScoreAtPaired(*sim, tracker_outputs[v], paired, &tr);
     {
       // Revisions come after the live outputs of the same instant, so the
@@ -942,6 +987,26 @@ std::string MarkdownReport(const std::vector<ScenarioResult>& results, const std
     }
   }
 
+  // ---- Consistency by state.
+  absl::StrAppend(&md,
+                  "\n## Covariance honesty by state (the tracker, range update)\n\n"
+                  "NEES and 95 % coverage of the outputs in each state, and per axis the mean "
+                  "of e^2 / variance (1 when that axis's variance is honest, below 1 too wide, "
+                  "above 1 too narrow). States without outputs are left out.\n\n"
+                  "| Scenario | state | n | NEES (2) | 95 % coverage | x: e^2 / P_xx | y: e^2 / "
+                  "P_yy |\n|---|---|---|---|---|---|---|\n");
+  for (const ScenarioResult& r : results) {
+    const EstimatorResult& e = r.trackers[0].estimator;
+    for (int i = 0; i < kNumTargetStates; ++i) {
+      const StateConsistency& c = e.consistency_by_state[i];
+      if (c.consistency.n == 0) continue;
+      absl::StrAppend(&md, "| `", r.scenario, "` | ", TargetStateName(kAllStates[i]), " | ",
+                      c.consistency.n, " | ", Fixed(c.consistency.mean_nees, 2), " | ",
+                      Fixed(c.consistency.coverage95, 3), " | ", Fixed(c.x_ratio, 2), " | ",
+                      Fixed(c.y_ratio, 2), " |\n");
+    }
+  }
+
   // ---- Targets.
   absl::StrAppend(&md, "\n## Targets\n\n");
   absl::StrAppend(&md,
@@ -1108,6 +1173,11 @@ RMSE per axis is `sqrt(mean(e_x^2))`, `sqrt(mean(e_y^2))`; the total is
   target: every return reacquired within 1 s.
 - **Time in state**: the fraction of the tracker's outputs in each
   `TargetState`.
+- **Covariance honesty by state**: the NEES and coverage above split by the
+  output's `TargetState`, and per axis of R the mean of e_x^2 / P_xx and
+  e_y^2 / P_yy. `tether evaluate --trace FILE` writes the rows behind every
+  figure (one per scored output and estimator: state, truth, error,
+  covariance, NEES) for a closer look.
 
 **Variants.** `ranges`: the tracker's UWB update is an EKF update on the two
 ranges (no mirror ambiguity, the nonlinearity handled by the filter);

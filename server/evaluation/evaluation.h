@@ -29,6 +29,7 @@
 #include <cstdint>
 #include <limits>
 #include <optional>
+#include <ostream>
 #include <string>
 #include <vector>
 
@@ -207,6 +208,15 @@ struct Switches {
   int64_t on_bystander = 0;    // of those, on a bystander
 };
 
+// Consistency of the outputs in one TargetState, with the per-axis ratios
+// mean(e_x^2 / P_xx) and mean(e_y^2 / P_yy) (1 for an honest variance on that
+// axis, below 1 too wide, above 1 too narrow).
+struct StateConsistency {
+  Consistency consistency;
+  double x_ratio = std::numeric_limits<double>::quiet_NaN();
+  double y_ratio = std::numeric_limits<double>::quiet_NaN();
+};
+
 // What any estimator (per-frame pipeline or tracker) scores.
 struct EstimatorResult {
   int64_t outputs = 0;  // every published estimate
@@ -216,6 +226,7 @@ struct EstimatorResult {
   Switches identity;
   ReacquisitionTimer::Result reacquisition;
   std::array<double, kNumTargetStates> time_in_state{};  // fractions, by TargetState
+  std::array<StateConsistency, kNumTargetStates> consistency_by_state{};  // by TargetState
 };
 
 struct PerFrameResult {
@@ -294,7 +305,19 @@ struct EvaluationOptions {
   std::string scenario = "default";
   uint64_t seed = 1;
   double duration_s = 60.0;  // > 0
+  // When set, one CSV row (TraceHeader()) per scored output with a position,
+  // for every estimator: the per-output errors and covariances behind the
+  // RMSE, NEES and coverage figures, to find where a covariance is too wide
+  // or too narrow (by state, by time).
+  std::ostream* trace = nullptr;
 };
+
+// The header line of the trace (with its newline): scenario, estimator
+// (per_frame, tracker_ranges, tracker_closed_form), measurement time [s since
+// the scenario start], the estimate's TargetState name, the operator's true
+// position in R, the error (estimate - truth) and the 2x2 position
+// covariance in R [m, m^2], its NEES.
+std::string TraceHeader();
 
 // The configuration an evaluation runs with: `base` with simulator.scenario,
 // seed and duration_s from `options` (realtime_factor 0), calibrated for the

@@ -3,12 +3,15 @@
 #include <cmath>
 #include <cstdio>
 #include <fstream>
+#include <map>
 #include <random>
 #include <sstream>
 #include <string>
 #include <vector>
 
 #include "Eigen/Cholesky"
+#include "absl/strings/numbers.h"
+#include "absl/strings/str_split.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "server/config/config.h"
@@ -397,6 +400,89 @@ TEST(RunScenarioTest, ShortRunIsDeterministicAndFinite) {
   EXPECT_EQ(a->trackers[1].variant, "closed_form");
 }
 
+// The trace holds exactly the outputs behind each estimator's figures: its
+// rows give back the reported count, RMSE, mean NEES and coverage.
+TEST(RunScenarioTest, TraceRowsReproduceTheReportedFigures) {
+  std::ostringstream trace;
+  trace << TraceHeader();
+  EvaluationOptions options;
+  options.scenario = "crossing";
+  options.duration_s = 10.0;
+  options.trace = &trace;
+  const absl::StatusOr<ScenarioResult> r = RunScenario(config::DefaultConfig(), options);
+  ASSERT_TRUE(r.ok()) << r.status();
+
+  struct Sums {
+    int n = 0;
+    double ex2 = 0, ey2 = 0, nees = 0;
+    int inside = 0;
+  };
+  std::map<std::string, Sums> by_estimator;
+  std::map<std::string, Sums> by_state;  // tracker_ranges: ratios e^2 / P per axis
+  std::istringstream lines(trace.str());
+  std::string line;
+  ASSERT_TRUE(std::getline(lines, line));
+  EXPECT_EQ(line + "\n", TraceHeader());
+  while (std::getline(lines, line)) {
+    const std::vector<std::string> f = absl::StrSplit(line, ',');
+    ASSERT_EQ(f.size(), 12u) << line;
+    EXPECT_EQ(f[0], "crossing");
+    double ex, ey, pxx, pxy, pyy, nees;
+    ASSERT_TRUE(absl::SimpleAtod(f[6], &ex) && absl::SimpleAtod(f[7], &ey) &&
+                absl::SimpleAtod(f[8], &pxx) && absl::SimpleAtod(f[9], &pxy) &&
+                absl::SimpleAtod(f[10], &pyy) && absl::SimpleAtod(f[11], &nees))
+        << line;
+    // The NEES column is e^T P^-1 e of the row's own numbers.
+    const double det = pxx * pyy - pxy * pxy;
+    ASSERT_GT(det, 0.0) << line;
+    EXPECT_NEAR(nees, (pyy * ex * ex - 2 * pxy * ex * ey + pxx * ey * ey) / det,
+                1e-4 * std::max(1.0, nees))
+        << line;
+    if (f[1] == "tracker_ranges") {
+      Sums& st = by_state[f[3]];
+      ++st.n;
+      st.ex2 += ex * ex / pxx;
+      st.ey2 += ey * ey / pyy;
+      st.nees += nees;
+    }
+    Sums& s = by_estimator[f[1]];
+    ++s.n;
+    s.ex2 += ex * ex;
+    s.ey2 += ey * ey;
+    s.nees += nees;
+    if (nees <= 5.991464547) ++s.inside;
+  }
+  const std::vector<std::pair<std::string, const EstimatorResult*>> expected = {
+      {"per_frame", &r->per_frame.estimator},
+      {"tracker_ranges", &r->trackers[0].estimator},
+      {"tracker_closed_form", &r->trackers[1].estimator}};
+  for (const auto& [name, e] : expected) {
+    SCOPED_TRACE(name);
+    const Sums& s = by_estimator[name];
+    ASSERT_EQ(s.n, e->with_position);
+    ASSERT_GT(s.n, 100);
+    EXPECT_NEAR(std::sqrt(s.ex2 / s.n), e->all.x_m, 1e-5);
+    EXPECT_NEAR(std::sqrt(s.ey2 / s.n), e->all.y_m, 1e-5);
+    EXPECT_NEAR(s.nees / s.n, e->consistency.mean_nees, 1e-3 * e->consistency.mean_nees);
+    EXPECT_NEAR(static_cast<double>(s.inside) / s.n, e->consistency.coverage95, 2.0 / s.n);
+  }
+  // The split by state adds up, and its per-axis ratios are the rows'.
+  int64_t total = 0;
+  for (int i = 0; i < kNumTargetStates; ++i) {
+    const StateConsistency& c = r->trackers[0].estimator.consistency_by_state[i];
+    total += c.consistency.n;
+    if (c.consistency.n == 0) continue;
+    const char* name = TargetStateName(static_cast<TargetState>(i));
+    SCOPED_TRACE(name);
+    const Sums& s = by_state[name];
+    ASSERT_EQ(s.n, c.consistency.n);
+    EXPECT_NEAR(s.ex2 / s.n, c.x_ratio, 1e-3 * c.x_ratio + 1e-9);
+    EXPECT_NEAR(s.ey2 / s.n, c.y_ratio, 1e-3 * c.y_ratio + 1e-9);
+    EXPECT_NEAR(s.nees / s.n, c.consistency.mean_nees, 1e-3 * c.consistency.mean_nees);
+  }
+  EXPECT_EQ(total, r->trackers[0].estimator.with_position);
+}
+
 TEST(RunScenarioTest, OtherSeedsDiffer) {
   EvaluationOptions options;
   options.scenario = "straight_walk";
@@ -460,7 +546,7 @@ TEST(EvaluateArgsTest, Defaults) {
 TEST(EvaluateArgsTest, ParsesEveryFlag) {
   const std::vector<std::string> args = {
       "--scenario", "crossing", "--scenario=behind", "--seed", "42", "--duration=12.5",
-      "--config",   "c.yaml",   "--markdown",        "out.md"};
+      "--config",   "c.yaml",   "--markdown",        "out.md",    "--trace", "t.csv"};
   const absl::StatusOr<EvaluateArgs> a = ParseEvaluateArgs(args);
   ASSERT_TRUE(a.ok()) << a.status();
   EXPECT_EQ(a->scenarios, (std::vector<std::string>{"crossing", "behind"}));
@@ -468,6 +554,7 @@ TEST(EvaluateArgsTest, ParsesEveryFlag) {
   EXPECT_EQ(a->duration_s, 12.5);
   EXPECT_EQ(a->config_path, "c.yaml");
   EXPECT_EQ(a->markdown_path, "out.md");
+  EXPECT_EQ(a->trace_path, "t.csv");
 }
 
 TEST(EvaluateArgsTest, BadArgumentsNameTheArgument) {
