@@ -28,6 +28,23 @@ TEST(CameraFactoryTest, RealSenseWithoutTheLibraryIsAClearError) {
   EXPECT_THAT(camera.status().message(), HasSubstr("built without librealsense2"));
 }
 
+// With the library and no camera attached (every machine this runs on here):
+// the driver's first librealsense call fails, and the error names it.
+TEST(CameraFactoryTest, RealSenseWithoutADeviceIsUnavailable) {
+  if (!RealSenseBuiltIn()) GTEST_SKIP() << "built without librealsense2";
+  CameraInputConfig config;
+  config.kind = CameraKind::kRealSense;
+  absl::StatusOr<std::unique_ptr<CameraSourceInterface>> camera = CreateCameraSource(config);
+  if (camera.ok()) GTEST_SKIP() << "a RealSense camera is attached: " << (*camera)->info().name;
+  EXPECT_TRUE(absl::IsUnavailable(camera.status())) << camera.status();
+  EXPECT_THAT(camera.status().message(), HasSubstr("librealsense2 rs2_"));
+
+  config.realsense.fps = 0;
+  camera = CreateCameraSource(config);
+  ASSERT_FALSE(camera.ok());
+  EXPECT_TRUE(absl::IsInvalidArgument(camera.status())) << camera.status();
+}
+
 TEST(CameraFactoryTest, OpensASequence) {
   testing::ScopedTempDir dir("factory");
   SequenceIntrinsics k;
