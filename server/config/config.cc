@@ -25,6 +25,7 @@
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
+#include "yaml-cpp/eventhandler.h"
 #include "yaml-cpp/yaml.h"
 
 namespace tether::config {
@@ -265,13 +266,18 @@ Handler OptionalNumber(Context& ctx, std::optional<double>* out, Range range = R
   };
 }
 
-// A number in `unit_seconds` units stored as a Duration.
+// A number in `unit_seconds` units stored as a Duration. A finite number too
+// large for a Duration (about 292 years) would become an infinite one.
 Handler DurationIn(Context& ctx, absl::Duration* out, absl::Duration unit, Range range) {
   return [&ctx, out, unit, range](const YAML::Node& node, const std::string& path) {
     double v = 0.0;
-    if (ReadDouble(ctx, node, path, &v) && CheckRange(ctx, node, path, v, range)) {
-      *out = v * unit;
+    if (!ReadDouble(ctx, node, path, &v) || !CheckRange(ctx, node, path, v, range)) return;
+    const absl::Duration d = v * unit;
+    if (d == absl::InfiniteDuration() || d == -absl::InfiniteDuration()) {
+      ctx.Add(node.Mark(), path, absl::StrCat("too large for a duration, got ", node.Scalar()));
+      return;
     }
+    *out = d;
   };
 }
 
@@ -1021,17 +1027,67 @@ std::string FormatProblem(const ConfigProblem& problem, const std::string& file_
   return text;
 }
 
+namespace {
+
+// Where each document of a YAML stream starts, from the parser's events (no
+// nodes are built). yaml-cpp 0.7 never gets past a stray ',' outside a flow
+// collection (the text "#\n," is enough): it reports an empty document there
+// again and again, so YAML::LoadAll grows its document list until memory runs
+// out. A document that starts where the previous one did ends the count: the
+// caller reports that as a syntax error.
+class DocumentStartCollector final : public YAML::EventHandler {
+ public:
+  void OnDocumentStart(const YAML::Mark& mark) override { starts.push_back(mark); }
+  void OnDocumentEnd() override {}
+  void OnNull(const YAML::Mark&, YAML::anchor_t) override {}
+  void OnAlias(const YAML::Mark&, YAML::anchor_t) override {}
+  void OnScalar(const YAML::Mark&, const std::string&, YAML::anchor_t,
+                const std::string&) override {}
+  void OnSequenceStart(const YAML::Mark&, const std::string&, YAML::anchor_t,
+                       YAML::EmitterStyle::value) override {}
+  void OnSequenceEnd() override {}
+  void OnMapStart(const YAML::Mark&, const std::string&, YAML::anchor_t,
+                  YAML::EmitterStyle::value) override {}
+  void OnMapEnd() override {}
+
+  std::vector<YAML::Mark> starts;
+};
+
+std::vector<YAML::Mark> DocumentStarts(const std::string& yaml_text) {
+  std::istringstream in(yaml_text);
+  YAML::Parser parser(in);
+  DocumentStartCollector collector;
+  while (parser.HandleNextDocument(collector)) {
+    const size_t n = collector.starts.size();
+    if (n >= 2 && collector.starts[n - 1].pos == collector.starts[n - 2].pos) break;  // stuck
+  }
+  return collector.starts;
+}
+
+}  // namespace
+
 std::vector<ConfigProblem> ValidateConfig(const std::string& yaml_text, TetherConfig* out) {
   std::vector<ConfigProblem> problems;
   TetherConfig config = DefaultConfig();
   Context ctx(&problems);
   try {
-    const std::vector<YAML::Node> documents = YAML::LoadAll(yaml_text);
-    if (documents.size() > 1) {
-      ctx.Add(documents[1].Mark(), "",
-              absl::StrCat("expected one YAML document, got ", documents.size()));
+    // The documents are counted from the parser's events first: YAML::LoadAll
+    // never returns on some inputs (DocumentStarts).
+    const std::vector<YAML::Mark> starts = DocumentStarts(yaml_text);
+    if (starts.size() > 1 && starts.back().pos == starts[starts.size() - 2].pos) {
+      const YAML::Mark& at = starts.back();
+      const char c = at.pos >= 0 && static_cast<size_t>(at.pos) < yaml_text.size()
+                         ? yaml_text[static_cast<size_t>(at.pos)]
+                         : '?';
+      ctx.Add(at, "",
+              absl::StrCat("YAML syntax error: unexpected '", std::string(1, c),
+                           "' (it starts no value; a ',' belongs inside [ ] or { })"));
+    } else {
+      if (starts.size() > 1) {
+        ctx.Add(starts[1], "", absl::StrCat("expected one YAML document, got ", starts.size()));
+      }
+      if (!starts.empty()) ReadRoot(ctx, YAML::Load(yaml_text), &config);
     }
-    if (!documents.empty()) ReadRoot(ctx, documents[0], &config);
   } catch (const YAML::Exception& e) {
     // Syntax errors (ParserException) carry the position; anything else from
     // yaml-cpp is reported the same way.
