@@ -6,3 +6,6 @@ tether_library(NAME tether_engine
 target_compile_definitions(tether_engine PUBLIC TETHER_VERSION="${PROJECT_VERSION}")
 tether_test(NAME engine_test SRCS ordered_queue_test.cc pipeline_test.cc engine_test.cc
   DEPS tether_engine)
+# Clock jumps (docs/reliability.md): measurements stamped by a clock that steps
+# forward and back, through the tracker.
+tether_test(NAME clock_jump_test SRCS clock_jump_test.cc DEPS tether_engine)

@@ -131,12 +131,24 @@ TrackerOutput Tracker::Process(const Measurement& m) {
     }
   }
   TrackerOutput out;
+  // UWB cycles are stamped on receipt, tens of milliseconds after capture:
+  // unlike a camera frame (perception may fall behind) or odometry (a
+  // client's clock), one older than the whole history is never just late.
+  const bool uwb = std::holds_alternative<UwbRanging>(m);
+  if (!history_.empty() && t < history_.front().capture) {
+    ++state_.counters.too_late;
+    // A late frame is dropped. UWB cycles older than the history one after
+    // another mean the sensors' clock was set back: waiting for it to catch
+    // up would stall tracking for as long as the step, so restart.
+    if (!uwb || ++too_late_run_ < kClockStepBackCycles) return out;
+    RestartOnNewTimeBase(&out.track_changes);
+  }
+  if (uwb) too_late_run_ = 0;
   if (history_.empty() || t >= history_.back().capture) {
     history_.push_back({t, m, state_});
-    out = Apply(m, /*emit=*/true);
-  } else if (t < history_.front().capture) {
-    ++state_.counters.too_late;
-    return out;
+    TrackerOutput applied = Apply(m, /*emit=*/true);
+    out.target = std::move(applied.target);
+    for (auto& c : applied.track_changes) out.track_changes.push_back(std::move(c));
   } else {
     // Late: roll back to just before it and re-run everything after.
     ++state_.counters.late;
@@ -176,6 +188,26 @@ TrackerOutput Tracker::Process(const Measurement& m) {
     history_.pop_front();
   }
   return out;
+}
+
+void Tracker::RestartOnNewTimeBase(std::vector<TrackEstimate>* changes) {
+  const RobotPose pose = state_.newest ? PoseAt(*state_.newest) : RobotPose();
+  for (const auto& [id, track] : state_.tracks) {
+    TrackEstimate e = ToEstimate(track, pose);
+    e.status = TrackEstimate::Status::kDeleted;
+    changes->push_back(std::move(e));
+  }
+  State fresh;
+  fresh.counters = state_.counters;
+  ++fresh.counters.clock_resets;
+  fresh.next_id = state_.next_id;  // track ids are never reused
+  fresh.follower = target_.empty() ? TargetState::kNoTarget : TargetState::kSearching;
+  fresh.pending_reason = "sensor clock stepped back: tracking restarted";
+  state_ = std::move(fresh);
+  history_.clear();
+  odometry_.clear();
+  last_idle_.reset();
+  too_late_run_ = 0;
 }
 
 std::optional<TargetEstimate> Tracker::Idle(absl::Time t) {
@@ -253,6 +285,9 @@ TrackerOutput Tracker::Apply(const Measurement& m, bool emit, bool revise) {
     Lifecycle(t, &out.track_changes);
   } else if (const auto* r = std::get_if<UwbRanging>(&m)) {
     ApplyUwb(*r, &out.track_changes);
+    // Tracks age with UWB time too: while the camera is stalled, the people
+    // it saw coast and are deleted instead of staying forever.
+    Lifecycle(t, &out.track_changes);
   } else {
     return out;  // odometry only moves the frame
   }
@@ -642,6 +677,9 @@ void Tracker::UpdateFollower(absl::Time t) {
                               kReacquireFrames, " frames");
       }
     }
+    // Re-confirmation needs the camera: once it has lost the operator again
+    // (or stalled), they are not "back in view" and UWB alone says where.
+    if (state_.reacquiring && !cam) state_.reacquiring = false;
     if (state_.reacquiring) {
       next = TargetState::kReacquiring;
       reason = "back in view, confirming identity";

@@ -49,6 +49,9 @@ struct TrackerCounters {
   uint64_t gated_camera = 0;   // detections that matched no track and started one
   uint64_t late = 0;           // measurements fused by re-running history
   uint64_t too_late = 0;       // older than the history: dropped
+  // The sensors' time base stepped back past the history (a wall clock set
+  // back): every track was dropped and tracking restarted on the new times.
+  uint64_t clock_resets = 0;
   uint64_t uwb_errors = 0;     // invalid ranges
   uint64_t obstructed = 0;     // ranges flagged by the obstruction rule
   uint64_t operator_switches = 0;
@@ -70,6 +73,10 @@ class Tracker {
   // UWB must agree with another track this many consecutive cycles to move
   // the operator to it.
   static constexpr int kSwitchCycles = 10;
+  // This many UWB cycles in a row older than the whole history mean the
+  // sensors' time base stepped back (a late camera frame is only dropped):
+  // the tracker drops its tracks and restarts on the new times.
+  static constexpr int kClockStepBackCycles = 10;
 
   explicit Tracker(const config::TetherConfig& config);
 
@@ -144,6 +151,9 @@ class Tracker {
   void Lifecycle(absl::Time t, std::vector<TrackEstimate>* changes);
   void UpdateFollower(absl::Time t);
   TargetEstimate MakeTarget(absl::Time t, bool revision = false);
+  // Drops every track and the history (after a step back of the time base);
+  // appends the deletions to `changes`.
+  void RestartOnNewTimeBase(std::vector<TrackEstimate>* changes);
   TrackEstimate ToEstimate(const Track& track, const RobotPose& pose) const;
   RobotPose PoseAt(absl::Time t) const;
   double OperatorSimilarity(const std::vector<float>& e,
@@ -164,6 +174,7 @@ class Tracker {
   TargetState emitted_ = TargetState::kNoTarget;
   bool emitted_any_ = false;
   std::map<absl::Time, Odometry> odometry_;  // robot poses by capture time
+  int too_late_run_ = 0;  // consecutive UWB cycles older than the history
 };
 
 }  // namespace tether::tracking
