@@ -26,7 +26,9 @@ function(tether_test)
   target_compile_definitions(${ARG_NAME} PRIVATE
       TETHER_DEFAULT_ASSETS_DIR="${TETHER_DEFAULT_ASSETS_DIR}")
   tether_set_warnings(${ARG_NAME})
-  gtest_discover_tests(${ARG_NAME} DISCOVERY_TIMEOUT 60)
+  # Each test carries its executable's name as a label: the sanitizer presets
+  # (CMakePresets.json, docs/decisions/0009) select executables by label.
+  gtest_discover_tests(${ARG_NAME} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS ${ARG_NAME})
 endfunction()
 
 function(tether_benchmark)
@@ -38,3 +40,14 @@ function(tether_benchmark)
   target_link_libraries(${ARG_NAME} PRIVATE ${ARG_DEPS} benchmark::benchmark benchmark::benchmark_main)
   tether_set_warnings(${ARG_NAME})
 endfunction()
+
+# Preset tsan (TETHER_SANITIZER=tsan): every target links the TSan annotations
+# for Debian's uninstrumented Abseil synchronization (tests/sanitizers/
+# tsan_absl_sync.cc, docs/decisions/0009); without them every absl::Mutex
+# would look like a race. A shared library, first in each executable's
+# DT_NEEDED list, so its definitions interpose libabsl_synchronization's for
+# every caller (the project, libabsl, libgrpc).
+if(TETHER_SANITIZER STREQUAL "tsan")
+  add_library(tether_tsan_absl_sync SHARED ${PROJECT_SOURCE_DIR}/tests/sanitizers/tsan_absl_sync.cc)
+  link_libraries(tether_tsan_absl_sync)
+endif()

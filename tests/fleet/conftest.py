@@ -31,6 +31,7 @@ _integration = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(_integration)
 Tetherd = _integration.Tetherd
 pytest_runtest_makereport = _integration.pytest_runtest_makereport
+fail_on_sanitizer_reports = _integration.fail_on_sanitizer_reports
 
 from helpers import free_port  # noqa: E402
 
@@ -146,3 +147,4 @@ def start_robot(request, tmp_path, postgres):
     yield start
     for server in servers:
         server.stop()
+    fail_on_sanitizer_reports(servers)

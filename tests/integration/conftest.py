@@ -6,9 +6,12 @@ directly):
   TETHER_BUILD_DIR  the build directory (stubs in <build>/python)
   TETHER_CLI        path of the `tether` tool (optional)
   PYTHONPATH        <build>/python:<src>/clients/python
+  TETHER_SANITIZER  set by the sanitizer presets (asan, tsan): tetherd must
+                    then exit 0 after SIGTERM (LeakSanitizer reports at exit)
 """
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -44,6 +47,15 @@ TETHER_CLI = _default_binary("tether")
 # machine running a sanitizer build is slow).
 START_TIMEOUT_S = 20.0
 
+# The sanitizer presets (CMakePresets.json, docs/decisions/0009) set this:
+# tetherd is built with ASan+UBSan or TSan.
+SANITIZER = os.environ.get("TETHER_SANITIZER", "")
+# How long tetherd may take to exit after SIGTERM before it is killed (under
+# ASan, LeakSanitizer's scan at exit takes a few seconds).
+STOP_TIMEOUT_S = 60.0 if SANITIZER else 5.0
+# A report by any sanitizer on tetherd's stderr.
+SANITIZER_REPORT = re.compile(r"(ERROR|WARNING|SUMMARY): \w*Sanitizer")
+
 
 class Tetherd:
     """One tetherd process: started by start(), stopped by the fixture."""
@@ -64,6 +76,8 @@ class Tetherd:
         self.stderr_path = os.path.join(tmp_dir, f"{name}.stderr")
         self._serving = threading.Event()
         self._clients = []
+        # Exit code after stop()'s SIGTERM (None: it had exited by itself).
+        self.stop_returncode = None
 
     def command(self, listen=True):
         cmd = [TETHERD]
@@ -167,15 +181,45 @@ class Tetherd:
             return
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGTERM)
-            if self.wait(5) is None:
+            self.stop_returncode = self.wait(STOP_TIMEOUT_S)
+            if self.stop_returncode is None:
                 self.proc.kill()
                 self.proc.wait()
+                self.stop_returncode = "killed: still running %g s after SIGTERM" % STOP_TIMEOUT_S
         self._close_pipes()
+
+    def sanitizer_problem(self):
+        """Why this (stopped) tetherd fails a sanitizer run, or None: a
+        sanitizer report on its stderr (checked in every build), or, in a
+        sanitizer build, an exit other than 0 after stop()'s SIGTERM (leaks are
+        only reported by a clean exit)."""
+        if self.proc is None:
+            return None
+        try:
+            with open(self.stderr_path, "rb") as f:
+                err = f.read().decode(errors="replace")
+        except OSError:
+            err = ""
+        if SANITIZER_REPORT.search(err):
+            return "a sanitizer report on its stderr"
+        if SANITIZER and self.stop_returncode not in (None, 0):
+            return f"exit {self.stop_returncode} after SIGTERM (want 0 in a {SANITIZER} build)"
+        return None
 
     def _close_pipes(self):
         self._reader.join(timeout=2)
         self.proc.stdout.close()
         self._stderr.close()
+
+
+def fail_on_sanitizer_reports(servers):
+    """At a fixture's teardown, after every server's stop(): fails the test
+    when a tetherd had a sanitizer report (tests/sanitizers/README.md)."""
+    problems = [(server, server.sanitizer_problem()) for server in servers]
+    problems = [(server, why) for server, why in problems if why]
+    if problems:
+        pytest.fail("\n".join(f"tetherd {server.name}: {why}\n{server.logs()}"
+                              for server, why in problems), pytrace=False)
 
 
 @pytest.hookimpl(hookwrapper=True)
@@ -202,6 +246,7 @@ def start_tetherd(request, tmp_path):
     yield start
     for server in servers:
         server.stop()
+    fail_on_sanitizer_reports(servers)
 
 
 @pytest.fixture

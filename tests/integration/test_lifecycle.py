@@ -1,5 +1,6 @@
 """Health checking and graceful shutdown."""
 
+import os
 import time
 
 import grpc
@@ -39,6 +40,12 @@ def _health_after_shutdown_began(channel):
         return None
 
 
+# Under a sanitizer build (TETHER_SANITIZER, docs/decisions/0009) everything is
+# several times slower and LeakSanitizer scans the heap at exit: the time
+# limits below stretch by this factor; what must happen does not change.
+TIME_FACTOR = 10.0 if os.environ.get("TETHER_SANITIZER") else 1.0
+
+
 def test_sigterm_ends_streams_with_unavailable_and_exits_quickly(tetherd, client):
     streams = [Collector(client.stream_target_pose()),
                Collector(client.stream_target_pose(max_rate_hz=5)),
@@ -57,12 +64,12 @@ def test_sigterm_ends_streams_with_unavailable_and_exits_quickly(tetherd, client
     t0 = time.monotonic()
     tetherd.signal()
     for s in streams:
-        assert s.ended.wait(2.5), "a stream did not end after SIGTERM"
+        assert s.ended.wait(2.5 * TIME_FACTOR), "a stream did not end after SIGTERM"
     ended_s = time.monotonic() - t0
     health = _health_after_shutdown_began(health_channel)
-    rc = tetherd.wait(max(0.1, 2.0 - (time.monotonic() - t0)))
+    rc = tetherd.wait(max(0.1, 2.0 * TIME_FACTOR - (time.monotonic() - t0)))
     exit_s = time.monotonic() - t0
-    assert rc is not None, "tetherd still running 2 s after SIGTERM"
+    assert rc is not None, f"tetherd still running {2.0 * TIME_FACTOR:g} s after SIGTERM"
     assert rc == 0, f"exit code {rc}"
     assert health in (NOT_SERVING, None), f"health {health} after SIGTERM"
     assert any("shutting down" in line for line in tetherd.stdout_lines)
@@ -70,8 +77,8 @@ def test_sigterm_ends_streams_with_unavailable_and_exits_quickly(tetherd, client
     for s in streams:
         assert isinstance(s.error, Unavailable), f"stream ended with {s.error!r}, want UNAVAILABLE"
         assert "shutting down" in s.error.message
-    assert ended_s < 1.5, f"streams took {ended_s:.2f} s to end"
-    assert exit_s < 2.0
+    assert ended_s < 1.5 * TIME_FACTOR, f"streams took {ended_s:.2f} s to end"
+    assert exit_s < 2.0 * TIME_FACTOR
 
     # The health watcher saw the change (or the server went away first).
     assert watch.ended.wait(2)
