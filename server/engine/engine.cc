@@ -126,8 +126,19 @@ std::vector<TrackEstimate> Engine::Tracks() const {
 }
 
 EngineStatus Engine::Status() const {
-  absl::MutexLock lock(&mu_);
-  return status_;
+  EngineStatus s;
+  {
+    absl::MutexLock lock(&mu_);
+    s = status_;
+  }
+  // The drivers' view, asked now rather than on every engine loop
+  // (SensorHealth() is thread-safe).
+  for (SourceSensorHealth& h : source_->SensorHealth()) {
+    for (SensorStatusSnapshot& sensor : s.sensors) {
+      if (sensor.id == h.id) sensor.driver = std::move(h);
+    }
+  }
+  return s;
 }
 
 absl::Time Engine::Now() const {
@@ -238,11 +249,7 @@ void Engine::PublishSnapshot() {
   }
   s.sensors.push_back({"uwb", uwb, Rate(&uwb_times_), std::nullopt});
   s.sensors.push_back({"camera", camera, Rate(&camera_times_), std::nullopt});
-  for (SourceSensorHealth& h : source_->SensorHealth()) {
-    for (SensorStatusSnapshot& sensor : s.sensors) {
-      if (sensor.id == h.id) sensor.driver = std::move(h);
-    }
-  }
+  // (`driver`: filled in by Status(), when someone asks.)
   s.estimates = estimates_;
   s.finished = finished_.HasBeenNotified();
   absl::MutexLock lock(&mu_);

@@ -112,6 +112,7 @@ class Engine {
   std::string target() const;
   std::optional<TargetEstimate> last_target() const;
   std::vector<TrackEstimate> Tracks() const;
+  // The last loop's snapshot, with the drivers' health asked now.
   EngineStatus Status() const;
   // Engine time now (source clock).
   absl::Time Now() const;

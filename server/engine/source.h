@@ -59,7 +59,7 @@ class SourceInterface {
   // The operator a simulated scene follows from the start, with templates.
   virtual std::optional<TargetChange> SimulatedOperator() const { return std::nullopt; }
   // The drivers' view of their sensors; empty for the simulator and replay.
-  // Thread-safe (called from the engine thread for the status snapshot).
+  // Thread-safe (called by Engine::Status() on the caller's thread).
   virtual std::vector<SourceSensorHealth> SensorHealth() const { return {}; }
 };
 

@@ -3,6 +3,7 @@
 #include <cmath>
 #include <deque>
 #include <map>
+#include <utility>
 
 #include "absl/strings/str_cat.h"
 #include "server/protoconv/protoconv.h"
@@ -103,42 +104,56 @@ class ConflatingWriter : public grpc::ServerWriteReactor<Msg> {
   grpc::Status final_status_;  // written before finish_requested_ is set
 };
 
-// StreamTargetPose: the newest pose, shared between subscribers.
-class PoseStream final : public ConflatingWriter<v1::TargetPose> {
+// StreamTargetPose: reads the service's ring of shared, serialised poses
+// through its own cursor (tracker_service.h). Owned by itself while gRPC uses
+// it (self_, released in OnDone) and by the stream lists' copies, so the
+// fan-out thread may still call MaybeWrite on a finished stream (a no-op).
+class PoseStream final : public ConflatingWriter<grpc::ByteBuffer> {
  public:
-  PoseStream(TrackerService* service, absl::Duration min_period, bool include_sources)
-      : service_(service), min_period_(min_period), include_sources_(include_sources) {}
-
-  // Engine thread (under the service's lock): replace the pending pose.
-  void Offer(const std::shared_ptr<const v1::TargetPose>& full,
-             const std::shared_ptr<const v1::TargetPose>& lean, absl::Time now) {
-    {
-      absl::MutexLock lock(&mu_);
-      if (finish_requested_) return;
-      pending_ = include_sources_ ? full : lean;
-    }
-    MaybeWrite(now);
+  static std::shared_ptr<PoseStream> Create(TrackerService* service, absl::Duration min_period,
+                                            bool include_sources) {
+    std::shared_ptr<PoseStream> s(new PoseStream(service, min_period, include_sources));
+    s->self_ = s;
+    return s;
   }
 
+  bool rate_limited() const { return min_period_ > absl::ZeroDuration(); }
+
   void OnDone() override {
+    std::shared_ptr<PoseStream> self;
+    {
+      absl::MutexLock lock(&mu_);
+      self = std::move(self_);
+    }
     service_->RemovePoseStream(this);
-    delete this;
+    // `self` may be the last reference: nothing after this line.
   }
 
  private:
-  const v1::TargetPose* NextLocked(absl::Time now) override ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
-    if (pending_ == nullptr || now - last_write_ < min_period_) return nullptr;
-    in_flight_msg_ = std::move(pending_);
-    pending_.reset();
+  PoseStream(TrackerService* service, absl::Duration min_period, bool include_sources)
+      : service_(service),
+        min_period_(min_period),
+        include_sources_(include_sources),
+        // Poses published from now on; none from before the subscription.
+        sent_(service->poses_published()) {}
+
+  const grpc::ByteBuffer* NextLocked(absl::Time now) override ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
+    if (self_ == nullptr) return nullptr;  // done
+    if (now - last_write_ < min_period_) return nullptr;
+    std::shared_ptr<const EncodedPose> next = service_->NextPose(sent_, rate_limited());
+    if (next == nullptr) return nullptr;
+    in_flight_msg_ = std::move(next);
+    sent_ = in_flight_msg_->index;
     last_write_ = now;
-    return in_flight_msg_.get();
+    return include_sources_ ? &in_flight_msg_->full : &in_flight_msg_->lean;
   }
 
   TrackerService* const service_;
   const absl::Duration min_period_;
   const bool include_sources_;
-  std::shared_ptr<const v1::TargetPose> pending_ ABSL_GUARDED_BY(mu_);
-  std::shared_ptr<const v1::TargetPose> in_flight_msg_ ABSL_GUARDED_BY(mu_);
+  std::shared_ptr<PoseStream> self_ ABSL_GUARDED_BY(mu_);
+  uint64_t sent_ ABSL_GUARDED_BY(mu_);  // publication index of the newest pose written
+  std::shared_ptr<const EncodedPose> in_flight_msg_ ABSL_GUARDED_BY(mu_);
   absl::Time last_write_ ABSL_GUARDED_BY(mu_) = absl::InfinitePast();
 };
 
@@ -236,9 +251,17 @@ TrackerService::TrackerService(Engine* engine, identity::OperatorStoreInterface*
       images_(images),
       heavy_rpcs_(options_.heavy_rpc_rate_hz, options_.heavy_rpc_burst) {
   RefreshGallery();
+  fanout_thread_ = std::thread([this] { FanOut(); });
 }
 
-TrackerService::~TrackerService() = default;
+TrackerService::~TrackerService() {
+  {
+    absl::MutexLock lock(&fanout_mu_);
+    fanout_stop_ = true;
+  }
+  fanout_cv_.Signal();
+  fanout_thread_.join();
+}
 
 int TrackerService::stream_count() const {
   absl::MutexLock lock(&mu_);
@@ -258,8 +281,28 @@ grpc::Status TrackerService::AdmitStream() {
 }
 
 void TrackerService::RemovePoseStream(PoseStream* s) {
-  absl::MutexLock lock(&mu_);
-  if (pose_streams_.erase(s) > 0) --streams_;
+  // Destroyed outside the lock (the last reference may be among them).
+  std::shared_ptr<PoseStream> removed, removed_limited;
+  {
+    absl::MutexLock lock(&mu_);
+    const auto take = [s](std::vector<std::shared_ptr<PoseStream>>* v) {
+      std::shared_ptr<PoseStream> out;
+      for (auto& p : *v) {
+        if (p.get() != s) continue;
+        out = std::move(p);
+        p = std::move(v->back());
+        v->pop_back();
+        break;
+      }
+      return out;
+    };
+    removed = take(&pose_streams_);
+    removed_limited = take(&limited_pose_streams_);
+    if (removed == nullptr) return;
+    --streams_;
+    ++pose_streams_version_;
+  }
+  WakeFanOut();  // so its copy of the list lets go of the stream
 }
 
 void TrackerService::RemoveTracksStream(TracksStream* s) {
@@ -273,22 +316,97 @@ void TrackerService::FinishAllStreams() {
   // Reactions never run inline in Finish (user reactors are not inlineable),
   // so OnDone cannot re-enter this lock here.
   const grpc::Status unavailable(grpc::StatusCode::UNAVAILABLE, "server is shutting down");
-  for (PoseStream* s : pose_streams_) s->RequestFinish(unavailable);
+  for (const auto& s : pose_streams_) s->RequestFinish(unavailable);
   for (TracksStream* s : tracks_streams_) s->RequestFinish(unavailable);
   AbortEnrollmentsLocked();
 }
 
+uint64_t TrackerService::poses_published() const {
+  absl::ReaderMutexLock lock(&poses_mu_);
+  return poses_published_;
+}
+
+std::shared_ptr<const EncodedPose> TrackerService::NextPose(uint64_t after,
+                                                            bool newest_only) const {
+  absl::ReaderMutexLock lock(&poses_mu_);
+  const uint64_t newest = poses_published_;
+  if (newest <= after) return nullptr;
+  // In order while at most kPoseStreamQueue behind; further behind (or rate
+  // limited), the newest: a reader that fell behind gets fresh poses, not the
+  // rest of a backlog.
+  const uint64_t index = newest_only || newest - after > kPoseStreamQueue ? newest : after + 1;
+  return ring_[index % kPoseStreamQueue];
+}
+
+void TrackerService::WakeFanOut() {
+  {
+    absl::MutexLock lock(&fanout_mu_);
+    ++fanout_wakes_;
+  }
+  fanout_cv_.Signal();
+}
+
+void TrackerService::FanOut() {
+  // Rate-limited streams wait for their period; they are checked this often
+  // (and on every pose). The others need no tick.
+  constexpr absl::Duration kRateTick = absl::Milliseconds(5);
+  std::vector<std::shared_ptr<PoseStream>> all, limited;
+  uint64_t version = 0, walked = 0, seen_wakes = 0;
+  absl::Time last_tick = absl::InfinitePast();
+  for (;;) {
+    {
+      absl::MutexLock lock(&fanout_mu_);
+      const absl::Time deadline =
+          limited.empty() ? absl::InfiniteFuture() : last_tick + kRateTick;
+      while (!fanout_stop_ && fanout_wakes_ == seen_wakes) {
+        if (fanout_cv_.WaitWithDeadline(&fanout_mu_, deadline)) break;  // timed out
+      }
+      if (fanout_stop_) return;
+      seen_wakes = fanout_wakes_;
+    }
+    {
+      absl::MutexLock lock(&mu_);
+      if (pose_streams_version_ != version) {
+        version = pose_streams_version_;
+        all = pose_streams_;
+        limited = limited_pose_streams_;
+      }
+    }
+    const uint64_t published = poses_published();
+    const absl::Time now = absl::Now();
+    if (published != walked) {
+      // A new pose: every idle stream starts writing it (busy ones take it
+      // in their OnWriteDone).
+      walked = published;
+      for (const auto& s : all) s->MaybeWrite(now);
+      last_tick = now;
+    } else if (!limited.empty() && now - last_tick >= kRateTick) {
+      for (const auto& s : limited) s->MaybeWrite(now);
+      last_tick = now;
+    }
+  }
+}
+
 void TrackerService::OnTarget(const TargetEstimate& estimate) {
-  // Convert once; every subscriber shares the message.
-  auto full = std::make_shared<v1::TargetPose>();
-  protoconv::ToProto(estimate, /*include_sources=*/true, full.get());
-  *full->mutable_publish_time() = protoconv::ToProto(absl::Now());
-  auto lean = std::make_shared<v1::TargetPose>(*full);
-  lean->clear_sources();
-  const absl::Time now = absl::Now();
-  absl::MutexLock lock(&mu_);
-  ++poses_published_;
-  for (PoseStream* s : pose_streams_) s->Offer(full, lean, now);
+  // Convert and serialise once; every subscriber shares the bytes. Nothing in
+  // a TargetPose is per subscriber except whether it has `sources`.
+  v1::TargetPose msg;
+  protoconv::ToProto(estimate, /*include_sources=*/true, &msg);
+  *msg.mutable_publish_time() = protoconv::ToProto(absl::Now());
+  auto pose = std::make_shared<EncodedPose>();
+  bool own = false;
+  // The typed method's own serialiser: the bytes it would have sent.
+  grpc::Status full = grpc::SerializationTraits<v1::TargetPose>::Serialize(msg, &pose->full, &own);
+  msg.clear_sources();
+  grpc::Status lean = grpc::SerializationTraits<v1::TargetPose>::Serialize(msg, &pose->lean, &own);
+  if (!full.ok() || !lean.ok()) return;  // only for messages over 2 GB
+  std::shared_ptr<const EncodedPose> dropped;
+  {
+    absl::MutexLock lock(&poses_mu_);
+    pose->index = ++poses_published_;
+    dropped = std::exchange(ring_[pose->index % kPoseStreamQueue], std::move(pose));
+  }
+  WakeFanOut();
 }
 
 void TrackerService::OnTrackChanges(const std::vector<TrackEstimate>& changes) {
@@ -301,27 +419,44 @@ void TrackerService::OnTrackChanges(const std::vector<TrackEstimate>& changes) {
 }
 
 void TrackerService::OnTick(absl::Time) {
-  // Rate-limited poses and heartbeats are sent from here.
+  // StreamTracks' rate limits and heartbeats, enrollments' timeouts. (Pose
+  // streams are ticked by the fan-out thread, and only the rate-limited ones.)
   const absl::Time now = absl::Now();
   absl::MutexLock lock(&mu_);
-  for (PoseStream* s : pose_streams_) s->MaybeWrite(now);
   for (TracksStream* s : tracks_streams_) s->MaybeWrite(now);
   TickEnrollmentsLocked();
 }
 
-grpc::ServerWriteReactor<v1::TargetPose>* TrackerService::StreamTargetPose(
-    grpc::CallbackServerContext* ctx, const v1::StreamTargetPoseRequest* req) {
-  if (auto denied = Authorize(ctx, Role::kViewer, "StreamTargetPose")) {
-    return new RejectedWriter<v1::TargetPose>(*denied);
+grpc::ServerWriteReactor<grpc::ByteBuffer>* TrackerService::StreamTargetPose(
+    grpc::CallbackServerContext* ctx, const grpc::ByteBuffer* raw) {
+  using Rejected = RejectedWriter<grpc::ByteBuffer>;
+  // As the typed method: a request that does not parse is UNIMPLEMENTED (what
+  // gRPC answers when it cannot deserialise a typed request), before auth.
+  v1::StreamTargetPoseRequest request;
+  grpc::ByteBuffer copy(*raw);  // Deserialize consumes its buffer
+  if (!grpc::SerializationTraits<v1::StreamTargetPoseRequest>::Deserialize(&copy, &request).ok()) {
+    return new Rejected(grpc::Status(grpc::StatusCode::UNIMPLEMENTED, ""));
   }
+  const v1::StreamTargetPoseRequest* req = &request;
+  if (auto denied = Authorize(ctx, Role::kViewer, "StreamTargetPose")) return new Rejected(*denied);
   auto period = MinPeriod(req->max_rate_hz());
-  if (!period.ok()) return new RejectedWriter<v1::TargetPose>(ToGrpc(period.status()));
+  if (!period.ok()) return new Rejected(ToGrpc(period.status()));
   grpc::Status admitted = AdmitStream();
-  if (!admitted.ok()) return new RejectedWriter<v1::TargetPose>(admitted);
-  auto* stream = new PoseStream(this, *period, req->include_sources());
-  absl::MutexLock lock(&mu_);
-  pose_streams_.insert(stream);
-  return stream;
+  if (!admitted.ok()) return new Rejected(admitted);
+  std::shared_ptr<PoseStream> stream = PoseStream::Create(this, *period, req->include_sources());
+  bool shutting_down = false;
+  {
+    absl::MutexLock lock(&mu_);
+    pose_streams_.push_back(stream);
+    if (stream->rate_limited()) limited_pose_streams_.push_back(stream);
+    ++pose_streams_version_;
+    shutting_down = shutting_down_;  // FinishAllStreams ran since AdmitStream
+  }
+  if (shutting_down) {
+    stream->RequestFinish(grpc::Status(grpc::StatusCode::UNAVAILABLE, "server is shutting down"));
+  }
+  WakeFanOut();
+  return stream.get();
 }
 
 grpc::ServerWriteReactor<v1::StreamTracksResponse>* TrackerService::StreamTracks(
@@ -589,9 +724,9 @@ grpc::ServerUnaryReactor* TrackerService::GetSystemStatus(grpc::CallbackServerCo
   resp->set_gated_camera(status.gated_camera);
   resp->set_late_measurements(status.late_measurements);
   resp->set_tracks(status.tracks);
+  resp->set_poses_published(poses_published());
   {
     absl::MutexLock lock(&mu_);
-    resp->set_poses_published(poses_published_);
     resp->set_subscribers(streams_);
   }
   return Reply(ctx, grpc::Status::OK);

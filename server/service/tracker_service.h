@@ -1,23 +1,36 @@
 #pragma once
 // tether.v1.Tracker on gRPC's callback API: no thread per stream.
 //
-// Publication: every StreamTargetPose subscriber has one slot holding the
-// newest pose and at most one write in flight. The engine thread converts each
-// estimate to a message once and offers it to every slot; a slot whose write
-// is still in flight just replaces its pending message, so a slow or stalled
-// subscriber sees sequence gaps, never a growing queue, and never delays the
-// engine or other subscribers. StreamTracks works the same way, conflating
-// per track.
+// Pose publication (decisions/0008): the engine thread converts each estimate
+// to a TargetPose once and serialises it once (with and without `sources`)
+// into grpc::ByteBuffers that every StreamTargetPose subscriber shares (a raw
+// callback method: the bytes on the wire are exactly the typed message's).
+// It puts the pose into a ring of the kPoseStreamQueue newest poses (a short
+// lock) and wakes the fan-out thread, which starts a write on every idle
+// stream from a snapshot of the stream list. A stream with a write in flight
+// takes its next pose from the ring in its own OnWriteDone (gRPC's threads).
+// So each subscriber reads the shared ring through its own cursor: one that
+// falls up to kPoseStreamQueue poses behind loses none; one further behind
+// skips to the newest pose (a sequence gap), so a stalled subscriber holds at
+// most one pose (its write in flight) and never delays the engine or other
+// subscribers. Rate-limited streams (max_rate_hz) always take the newest
+// pose; the fan-out thread ticks only those.
+// StreamTracks conflates per track on the engine thread.
 //
 // Thread-safe: RPC handlers run on gRPC threads, observer calls on the engine
 // thread.
 
-#include <optional>
+#include <array>
+#include <cstdint>
 #include <memory>
+#include <optional>
 #include <set>
 #include <string>
+#include <thread>
+#include <vector>
 
 #include "absl/synchronization/mutex.h"
+#include "grpcpp/support/byte_buffer.h"
 #include "server/engine/engine.h"
 #include "server/service/auth.h"
 #include "server/service/rate_limiter.h"
@@ -48,11 +61,31 @@ struct ServiceOptions {
   absl::Duration heartbeat = absl::Seconds(1);
 };
 
+// How many poses a StreamTargetPose subscriber may fall behind before it sees
+// a sequence gap (160 ms at 100 Hz, 320 ms at the simulator's default 50 Hz):
+// its bounded queue. The poses are shared by all subscribers (one ring), so
+// the bound costs no memory per stream; what it costs is staleness: a reader
+// that cannot keep up gets poses up to this many behind before it skips to the
+// newest (use max_rate_hz instead). 4 was too few on a loaded 2-core machine
+// (docs/performance.md, load section).
+inline constexpr uint64_t kPoseStreamQueue = 16;
+
+// One published pose, serialised once for every subscriber. Immutable.
+struct EncodedPose {
+  uint64_t index = 0;     // publication counter (1, 2, ...), not the pose's sequence
+  grpc::ByteBuffer full;  // the TargetPose with its sources (include_sources)
+  grpc::ByteBuffer lean;  // the same without sources
+};
+
 class PoseStream;
 class TracksStream;
 class EnrollmentSession;
 
-class TrackerService final : public v1::Tracker::CallbackService, public EngineObserver {
+// StreamTargetPose is a raw method (it writes the shared bytes); every other
+// method is typed.
+class TrackerService final
+    : public v1::Tracker::WithRawCallbackMethod_StreamTargetPose<v1::Tracker::CallbackService>,
+      public EngineObserver {
  public:
   // `images` runs perception on uploaded photos; null = the image RPCs are
   // FAILED_PRECONDITION (no perception configured).
@@ -117,8 +150,10 @@ class TrackerService final : public v1::Tracker::CallbackService, public EngineO
   grpc::ServerUnaryReactor* ClearTarget(grpc::CallbackServerContext* ctx,
                                         const v1::ClearTargetRequest* req,
                                         v1::Target* resp) override;
-  grpc::ServerWriteReactor<v1::TargetPose>* StreamTargetPose(
-      grpc::CallbackServerContext* ctx, const v1::StreamTargetPoseRequest* req) override;
+  // The request is a serialised StreamTargetPoseRequest; the responses are
+  // serialised TargetPoses.
+  grpc::ServerWriteReactor<grpc::ByteBuffer>* StreamTargetPose(
+      grpc::CallbackServerContext* ctx, const grpc::ByteBuffer* req) override;
   grpc::ServerReadReactor<v1::OdometrySample>* PublishOdometry(
       grpc::CallbackServerContext* ctx, v1::PublishOdometryResponse* resp) override;
   grpc::ServerUnaryReactor* GetSystemStatus(grpc::CallbackServerContext* ctx,
@@ -140,6 +175,16 @@ class TrackerService final : public v1::Tracker::CallbackService, public EngineO
   void RemoveTracksStream(TracksStream* s);
   v1::Target CurrentTarget() const;
 
+  // The pose a stream that has sent publication `after` writes next, or null
+  // when there is none yet: the newest (newest_only), else the one after
+  // `after` but at most kPoseStreamQueue behind the newest.
+  std::shared_ptr<const EncodedPose> NextPose(uint64_t after, bool newest_only) const;
+  uint64_t poses_published() const;
+  // The fan-out thread: wakes idle pose streams on every new pose, ticks
+  // the rate-limited ones.
+  void FanOut();
+  void WakeFanOut();
+
   Engine* engine_;
   identity::OperatorStoreInterface* operators_;
   const ServiceOptions options_;
@@ -149,10 +194,24 @@ class TrackerService final : public v1::Tracker::CallbackService, public EngineO
   mutable absl::Mutex mu_;
   bool shutting_down_ ABSL_GUARDED_BY(mu_) = false;
   int streams_ ABSL_GUARDED_BY(mu_) = 0;  // admitted, not yet done
-  std::set<PoseStream*> pose_streams_ ABSL_GUARDED_BY(mu_);
+  // Every open pose stream (and the rate-limited ones again); the fan-out
+  // thread copies them when pose_streams_version_ has moved.
+  std::vector<std::shared_ptr<PoseStream>> pose_streams_ ABSL_GUARDED_BY(mu_);
+  std::vector<std::shared_ptr<PoseStream>> limited_pose_streams_ ABSL_GUARDED_BY(mu_);
+  uint64_t pose_streams_version_ ABSL_GUARDED_BY(mu_) = 0;
   std::set<TracksStream*> tracks_streams_ ABSL_GUARDED_BY(mu_);
   std::set<EnrollmentSession*> enrollments_ ABSL_GUARDED_BY(mu_);
-  uint64_t poses_published_ ABSL_GUARDED_BY(mu_) = 0;
+
+  // The kPoseStreamQueue newest poses; pose `i` is at ring_[i % kPoseStreamQueue].
+  mutable absl::Mutex poses_mu_;  // taken under a stream's lock, never the other way
+  std::array<std::shared_ptr<const EncodedPose>, kPoseStreamQueue> ring_ ABSL_GUARDED_BY(poses_mu_);
+  uint64_t poses_published_ ABSL_GUARDED_BY(poses_mu_) = 0;
+
+  absl::Mutex fanout_mu_;
+  absl::CondVar fanout_cv_;
+  uint64_t fanout_wakes_ ABSL_GUARDED_BY(fanout_mu_) = 0;  // new poses and stream list changes
+  bool fanout_stop_ ABSL_GUARDED_BY(fanout_mu_) = false;
+  std::thread fanout_thread_;  // last: started when everything above exists
 };
 
 }  // namespace tether::service
