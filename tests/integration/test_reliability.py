@@ -233,13 +233,20 @@ def board(tmp_path):
 
 
 def camera_status(client):
-    return next(s for s in client.system_status().sensors if s.id == "camera")
+    """The camera's SensorStatus, or None before the camera has reported
+    (its feed starts once perception has loaded its models)."""
+    return next((s for s in client.system_status().sensors if s.id == "camera"), None)
 
 
 def frames_read(status):
     """The feed's "N frames read" from the camera's status detail."""
-    m = re.search(r"(\d+) frames read", status.detail)
+    m = re.search(r"(\d+) frames read", status.detail) if status is not None else None
     return int(m.group(1)) if m else -1
+
+
+# A sanitizer build of tetherd (TETHER_SANITIZER) loads and runs slower: the
+# waits stretch by this factor, the behaviour checked does not change.
+TIME_FACTOR = 3.0 if os.environ.get("TETHER_SANITIZER") else 1.0
 
 
 def test_camera_stall_degrades_to_uwb_only(start_tetherd, stalling_sequence, board):
@@ -267,8 +274,8 @@ perception:
     try:
         # The camera plays its FRAMES frames (perception turns them into
         # detections), then stalls: the feed waits for a frame due in an hour.
-        assert wait_until(lambda: frames_read(camera_status(client)) >= FRAMES, 30), \
-            camera_status(client)
+        assert wait_until(lambda: frames_read(camera_status(client)) >= FRAMES,
+                          30 * TIME_FACTOR), camera_status(client)
         stalled_at = time.monotonic()
         before = camera_status(client)
         assert before.measurements > 0, f"no detections reached the engine: {before}"
@@ -276,7 +283,8 @@ perception:
 
         # Degraded within the driver's 2 s (plus perception's last frames)...
         degraded = wait_until(
-            lambda: (s := camera_status(client)).state == pb.SensorStatus.STATE_DEGRADED and s, 6)
+            lambda: (s := camera_status(client)).state == pb.SensorStatus.STATE_DEGRADED and s,
+            6 * TIME_FACTOR)
         assert degraded, camera_status(client)
         # ... and it stays degraded, not disconnected, well past the 3 s after
         # which a sensor the driver knew nothing about would count as gone.
@@ -306,4 +314,4 @@ perception:
             client.list_tracks()
     finally:
         poses.stop()
-    assert time.monotonic() - start < 60
+    assert time.monotonic() - start < 60 * TIME_FACTOR
