@@ -73,16 +73,18 @@ describe("against tetherd", { skip }, () => {
   });
 
   test("invalid arguments name the field", async () => {
-    const cases: [Promise<unknown>, string][] = [
-      [client.createOperator("1bad", "X"), "operator_id: "],
-      [client.createOperator("good-id", ""), "operator.display_name: "],
-      [client.getOperator("alice"), "name: "],
-      [client.setTarget("sim-operator"), "operator: "],
-      [client.listOperators({ pageSize: 1001 }), "page_size: "],
-      [client.identifyImage(Buffer.from("not an image")), "image: "],
+    // Each call starts only when its check does: a call started earlier would
+    // reject with nobody listening yet (an unhandled rejection fails the run).
+    const cases: [() => Promise<unknown>, string][] = [
+      [() => client.createOperator("1bad", "X"), "operator_id: "],
+      [() => client.createOperator("good-id", ""), "operator.display_name: "],
+      [() => client.getOperator("alice"), "name: "],
+      [() => client.setTarget("sim-operator"), "operator: "],
+      [() => client.listOperators({ pageSize: 1001 }), "page_size: "],
+      [() => client.identifyImage(Buffer.from("not an image")), "image: "],
     ];
-    for (const [p, prefix] of cases) {
-      await assert.rejects(p, (e: unknown) => {
+    for (const [call, prefix] of cases) {
+      await assert.rejects(call, (e: unknown) => {
         assert.ok(e instanceof InvalidArgument, String(e));
         assert.ok(e.details.startsWith(prefix), `${e.details} should start with ${prefix}`);
         return true;
