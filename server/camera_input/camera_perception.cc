@@ -94,7 +94,10 @@ void CameraFeed::Stop() {
 }
 
 void CameraFeed::ReadLoop() {
-  const bool paced = !source_->info().live && options_.realtime_factor > 0.0;
+  const bool recording = !source_->info().live;
+  const bool paced = recording && options_.realtime_factor > 0.0;
+  const ClockInterface* clock =
+      options_.clock != nullptr ? options_.clock : MonotonicWallClock::Get();
   std::optional<absl::Time> first_capture;
   absl::Time first_wall;
   const auto stop = [this]() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) { return stopping_; };
@@ -122,13 +125,18 @@ void CameraFeed::ReadLoop() {
     if (paced) {
       if (!first_capture) {
         first_capture = frame.capture_time;
-        first_wall = absl::Now();
+        first_wall = clock->Now();
       }
       const absl::Time due =
           first_wall + (frame.capture_time - *first_capture) / options_.realtime_factor;
+      if (options_.play_as_live) frame.capture_time = due;
       absl::MutexLock lock(&mu_);
-      // Sleeps until the frame is due, waking at once for Stop().
-      if (mu_.AwaitWithDeadline(absl::Condition(&stop), due)) return;
+      // Sleeps until the frame is due, waking at once for Stop(). (The
+      // deadline is absolute wall time; `clock` runs at its rate.)
+      const absl::Time wall_due = absl::Now() + (due - clock->Now());
+      if (mu_.AwaitWithDeadline(absl::Condition(&stop), wall_due)) return;
+    } else if (recording && options_.play_as_live) {
+      frame.capture_time = clock->Now();
     }
     {
       absl::MutexLock lock(&mu_);

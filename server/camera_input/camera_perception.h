@@ -29,6 +29,7 @@
 #include "absl/synchronization/mutex.h"
 #include "absl/time/time.h"
 #include "server/camera_input/camera_source.h"
+#include "server/common/clock.h"
 #include "server/config/config.h"
 #include "server/measurements/measurements.h"
 #include "server/models/camera.h"
@@ -92,6 +93,14 @@ class CameraFeed {
     double realtime_factor = 1.0;
     // The worker's cap (perception.rate_hz); 0 = as fast as frames come.
     double rate_hz = 15.0;
+    // Recordings only: stamp each frame with the time it is shown (on
+    // `clock`: first frame when reading starts, the rest at their recorded
+    // spacing over realtime_factor), as a live camera's frame would be, so
+    // that it lines up with live sensors however long start-up took.
+    bool play_as_live = false;
+    // Paces recordings and stamps them (play_as_live); nullptr = the
+    // monotonic wall clock.
+    const ClockInterface* clock = nullptr;
   };
   struct Stats {
     uint64_t frames_read = 0;

@@ -430,5 +430,60 @@ TEST(CameraFeedTest, RunsASequenceThroughTheWorker) {
   }
 }
 
+// Played as live (tetherd's `source: serial` with a recorded sequence), a
+// frame is stamped when it is shown, not at its recorded time: the first when
+// reading starts (after the models have loaded), the others at the recorded
+// spacing over the realtime factor.
+TEST(CameraFeedTest, PlayedAsLiveFramesAreStampedWhenShown) {
+  SKIP_UNLESS_PRESENT("tfpose_p3_apollo11_crew.jpg");
+  const cv::Mat image = cv::imread(perception::AssetImage("tfpose_p3_apollo11_crew.jpg"));
+  ScopedTempDir dir("feed-live");
+  std::vector<TestFrame> frames;
+  for (int i = 0; i < 4; ++i) {
+    TestFrame f;
+    f.colour = image;
+    f.depth_m = cv::Mat(image.size(), CV_32F, cv::Scalar(2.5));
+    f.time = kStart + absl::Milliseconds(100) * i;  // recorded years before "now"
+    frames.push_back(f);
+  }
+  testing::WriteFolderSequence(dir.path(), frames, PhotoIntrinsics(image, 1000), true);
+  absl::StatusOr<std::unique_ptr<RgbdSequenceReader>> source = RgbdSequenceReader::Open(dir.path());
+  ASSERT_TRUE(source.ok()) << source.status();
+  absl::StatusOr<models::CameraConfig> camera =
+      CameraConfigForSource(models::CameraConfig::PaperDefault(), (*source)->info());
+  ASSERT_TRUE(camera.ok());
+  absl::StatusOr<std::unique_ptr<CameraPerception>> p = CameraPerception::Create(FullConfig(), *camera);
+  ASSERT_TRUE(p.ok()) << p.status();
+
+  absl::Mutex mu;
+  std::vector<PersonDetections> got;
+  CameraFeed::Options options;
+  options.realtime_factor = 2.0;  // 100 ms recorded = 50 ms shown
+  options.rate_hz = 0.0;
+  options.play_as_live = true;
+  options.clock = MonotonicWallClock::Get();
+  CameraFeed feed(*std::move(source), *std::move(p),
+                  [&](const absl::StatusOr<CameraDetections>& d) {
+                    absl::MutexLock lock(&mu);
+                    if (d.ok()) got.push_back(d->detections);
+                  },
+                  options);
+  const absl::Time before = MonotonicWallClock::Get()->Now();
+  feed.Start();
+  ASSERT_TRUE(feed.WaitUntilDone(absl::Seconds(60)));
+  feed.Stop();
+  const absl::Time after = MonotonicWallClock::Get()->Now();
+  absl::MutexLock lock(&mu);
+  ASSERT_FALSE(got.empty());
+  EXPECT_EQ(got.back().frame, 3u);  // the newest is never dropped
+  // Frame k is shown 50 ms x k after frame 0, which is shown when reading starts.
+  const absl::Time first = got.back().capture_time - absl::Milliseconds(150);
+  EXPECT_GE(first, before);
+  EXPECT_LE(got.back().capture_time, after);
+  for (const PersonDetections& d : got) {
+    EXPECT_EQ(d.capture_time, first + absl::Milliseconds(50) * static_cast<int64_t>(d.frame));
+  }
+}
+
 }  // namespace
 }  // namespace tether::camera_input

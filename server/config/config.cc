@@ -909,6 +909,7 @@ void ReadRoot(Context& ctx, const YAML::Node& root, TetherConfig* out) {
                   }
                 }},
                {"max_streams", Integer(ctx, &s.max_streams, Range::AtLeast(1))},
+               {"fanout_threads", Integer(ctx, &s.fanout_threads, Range::Closed(1, 16))},
                {"max_message_bytes", Integer(ctx, &s.max_message_bytes, Range::AtLeast(1))},
                {"max_rate_hz_default", Number(ctx, &s.max_rate_hz_default, Range::NonNegative())},
                {"heartbeat_ms",

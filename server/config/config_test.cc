@@ -283,6 +283,7 @@ simulator:
 service:
   listen: 0.0.0.0:6000
   max_streams: 32
+  fanout_threads: 3
   max_message_bytes: 1048576
   max_rate_hz_default: 20
   heartbeat_ms: 500
@@ -300,6 +301,7 @@ service:
   EXPECT_DOUBLE_EQ(c->simulator.duration_s, 60);
   EXPECT_EQ(c->service.listen, "0.0.0.0:6000");
   EXPECT_EQ(c->service.max_streams, 32);
+  EXPECT_EQ(c->service.fanout_threads, 3);
   EXPECT_EQ(c->service.max_message_bytes, 1048576);
   EXPECT_DOUBLE_EQ(c->service.max_rate_hz_default, 20);
   EXPECT_EQ(c->service.heartbeat, absl::Milliseconds(500));

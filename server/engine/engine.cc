@@ -239,6 +239,7 @@ void Engine::PublishSnapshot() {
     s.gated_uwb = c.gated_uwb;
     s.gated_camera = c.gated_camera;
     s.late_measurements = c.late + c.too_late;
+    s.clock_resets = c.clock_resets;
   } else {
     uwb.errors = pipeline_.uwb_counters().errors;
     uwb.rejected = pipeline_.uwb_counters().rejected;

@@ -64,6 +64,7 @@ struct EngineStatus {
   uint64_t gated_uwb = 0;          // tracker: UWB cycles outside every track's gate
   uint64_t gated_camera = 0;       // tracker: detections that started a new track
   uint64_t late_measurements = 0;  // fused at capture time after later ones
+  uint64_t clock_resets = 0;       // tracker: restarts after the sensor clock stepped back
   uint64_t odometry_samples = 0;
   int tracks = 0;
   bool finished = false;

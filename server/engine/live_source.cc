@@ -65,6 +65,11 @@ class LiveSource final : public SourceInterface {
     camera_input::CameraFeed::Options options;
     options.rate_hz = rate_hz;
     options.realtime_factor = realtime_factor;
+    // A recorded sequence is stamped as it is shown, on the sensors' clock:
+    // stamped from the source's start instead, every frame would be as old as
+    // the perception models took to load and arrive too late to fuse.
+    options.play_as_live = true;
+    options.clock = clock_;
     camera_ = std::make_unique<camera_input::CameraFeed>(
         std::move(source), std::move(perception),
         [this](const absl::StatusOr<camera_input::CameraDetections>& d) {
@@ -180,7 +185,7 @@ class LiveSource final : public SourceInterface {
 
 // The configured camera as a camera_input source.
 absl::StatusOr<std::unique_ptr<camera_input::CameraSourceInterface>> OpenCamera(
-    const config::CameraInputConfig& c, absl::Time start, ClockInterface* clock) {
+    const config::CameraInputConfig& c, ClockInterface* clock) {
   camera_input::CameraInputConfig ci;
   if (c.kind == config::CameraInputKind::kSequence) {
     ci.kind = camera_input::CameraKind::kSequence;
@@ -189,7 +194,6 @@ absl::StatusOr<std::unique_ptr<camera_input::CameraSourceInterface>> OpenCamera(
     ci.sequence.depth_scale = c.depth_scale;
     ci.sequence.frame_rate_hz = c.frame_rate_hz;
     ci.sequence.loop = c.loop;
-    ci.sequence.start_time = start;  // played as if live, from now
   } else {
     ci.kind = camera_input::CameraKind::kRealSense;
     ci.realsense.serial = c.realsense_serial;
@@ -217,7 +221,7 @@ absl::StatusOr<std::unique_ptr<SourceInterface>> MakeLiveSource(config::TetherCo
   }
   auto source = std::make_unique<LiveSource>(*config, clock);
   if (config->camera_input.kind != config::CameraInputKind::kNone) {
-    auto camera = OpenCamera(config->camera_input, source->start_time(), clock);
+    auto camera = OpenCamera(config->camera_input, clock);
     if (!camera.ok()) {
       return absl::Status(camera.status().code(),
                           absl::StrCat("camera_input: ", camera.status().message()));

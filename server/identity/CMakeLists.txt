@@ -1,7 +1,7 @@
 tether_library(NAME tether_identity
   SRCS operator_store.cc sqlite_operator_store.cc
   PUBLIC_DEPS absl::status absl::statusor absl::synchronization absl::time absl::strings
-  DEPS SQLite::SQLite3)
+  DEPS tether_common SQLite::SQLite3)
 tether_test(NAME identity_test SRCS operator_store_test.cc DEPS tether_identity)
 # Links SQLite itself too: the tests damage files behind the store's back.
 tether_test(NAME sqlite_operator_store_test SRCS sqlite_operator_store_test.cc

@@ -6,6 +6,7 @@
 
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
+#include "server/common/text.h"
 
 namespace tether::identity {
 
@@ -31,8 +32,8 @@ absl::StatusOr<std::string> ParseOperatorName(const std::string& name, const std
   constexpr absl::string_view kPrefix = "operators/";
   if (!absl::StartsWith(name, kPrefix)) {
     return absl::InvalidArgumentError(
-        absl::StrCat(field, ": must look like \"operators/{operator_id}\", got \"",
-                     name.substr(0, 80), "\""));
+        absl::StrCat(field, ": must look like \"operators/{operator_id}\", got ",
+                     QuoteForMessage(name)));
   }
   std::string id = name.substr(kPrefix.size());
   absl::Status s = ValidateOperatorId(id, field);

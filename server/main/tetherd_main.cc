@@ -156,9 +156,10 @@ int Main(int argc, char** argv) {
   options.speed = speed;
   options.source_is_wall_clock = (simulated && speed == 1.0) || live;
   options.idle_updates = live;
-  auto engine = Engine::Create(config, std::move(source), options,
-                               live ? static_cast<ClockInterface*>(MonotonicWallClock::Get())
-                                    : RealClock::Get());
+  // Pacing and publish stamps follow a clock that never steps, whatever the
+  // source: a wall clock set back mid-run must not stall the simulator or a
+  // replay (nor burst them when set forward).
+  auto engine = Engine::Create(config, std::move(source), options, MonotonicWallClock::Get());
   if (!engine.ok()) return Fail(std::string(engine.status().message()));
 
   // The operator store: the fleet's registry (operator_store.kind: postgres),
@@ -255,6 +256,7 @@ int Main(int argc, char** argv) {
     }
   }
   service_options.max_streams = config.service.max_streams;
+  service_options.fanout_threads = config.service.fanout_threads;
   service_options.heartbeat = config.service.heartbeat;
   service_options.identity = config.identity;
   service::TrackerService tracker(engine->get(), &operators, service_options, &images);

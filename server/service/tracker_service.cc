@@ -1,5 +1,7 @@
 #include "server/service/tracker_service.h"
 
+#include <algorithm>
+
 #include <cmath>
 #include <deque>
 #include <map>
@@ -251,7 +253,10 @@ TrackerService::TrackerService(Engine* engine, identity::OperatorStoreInterface*
       images_(images),
       heavy_rpcs_(options_.heavy_rpc_rate_hz, options_.heavy_rpc_burst) {
   RefreshGallery();
-  fanout_thread_ = std::thread([this] { FanOut(); });
+  const size_t workers = static_cast<size_t>(std::max(options_.fanout_threads, 1));
+  for (size_t w = 0; w < workers; ++w) {
+    fanout_threads_.emplace_back([this, w, workers] { FanOut(w, workers); });
+  }
 }
 
 TrackerService::~TrackerService() {
@@ -259,8 +264,8 @@ TrackerService::~TrackerService() {
     absl::MutexLock lock(&fanout_mu_);
     fanout_stop_ = true;
   }
-  fanout_cv_.Signal();
-  fanout_thread_.join();
+  fanout_cv_.SignalAll();
+  for (std::thread& t : fanout_threads_) t.join();
 }
 
 int TrackerService::stream_count() const {
@@ -343,10 +348,10 @@ void TrackerService::WakeFanOut() {
     absl::MutexLock lock(&fanout_mu_);
     ++fanout_wakes_;
   }
-  fanout_cv_.Signal();
+  fanout_cv_.SignalAll();
 }
 
-void TrackerService::FanOut() {
+void TrackerService::FanOut(size_t worker, size_t workers) {
   // Rate-limited streams wait for their period; they are checked this often
   // (and on every pose). The others need no tick.
   constexpr absl::Duration kRateTick = absl::Milliseconds(5);
@@ -375,13 +380,13 @@ void TrackerService::FanOut() {
     const uint64_t published = poses_published();
     const absl::Time now = absl::Now();
     if (published != walked) {
-      // A new pose: every idle stream starts writing it (busy ones take it
-      // in their OnWriteDone).
+      // A new pose: every idle stream of this worker's share starts writing
+      // it (busy ones take it in their OnWriteDone).
       walked = published;
-      for (const auto& s : all) s->MaybeWrite(now);
+      for (size_t i = worker; i < all.size(); i += workers) all[i]->MaybeWrite(now);
       last_tick = now;
     } else if (!limited.empty() && now - last_tick >= kRateTick) {
-      for (const auto& s : limited) s->MaybeWrite(now);
+      for (size_t i = worker; i < limited.size(); i += workers) limited[i]->MaybeWrite(now);
       last_tick = now;
     }
   }
@@ -723,6 +728,7 @@ grpc::ServerUnaryReactor* TrackerService::GetSystemStatus(grpc::CallbackServerCo
   resp->set_gated_uwb(status.gated_uwb);
   resp->set_gated_camera(status.gated_camera);
   resp->set_late_measurements(status.late_measurements);
+  resp->set_clock_resets(status.clock_resets);
   resp->set_tracks(status.tracks);
   resp->set_poses_published(poses_published());
   {

@@ -59,6 +59,12 @@ struct ServiceOptions {
   double heavy_rpc_rate_hz = 10.0;
   double heavy_rpc_burst = 30.0;
   absl::Duration heartbeat = absl::Seconds(1);
+  // Threads that start the pose streams' writes, each on its share of the
+  // streams (a write costs the fan-out ~10 us, so 100 streams take ~1 ms on
+  // one thread). On 2 cores a second one lowered the median latency at 100
+  // subscribers but raised it at 1000 (docs/performance.md); more cores may
+  // profit.
+  int fanout_threads = 1;
 };
 
 // How many poses a StreamTargetPose subscriber may fall behind before it sees
@@ -182,7 +188,8 @@ class TrackerService final
   uint64_t poses_published() const;
   // The fan-out thread: wakes idle pose streams on every new pose, ticks
   // the rate-limited ones.
-  void FanOut();
+  // Fan-out thread `worker` of `workers`: streams worker, worker + workers, ...
+  void FanOut(size_t worker, size_t workers);
   void WakeFanOut();
 
   Engine* engine_;
@@ -211,7 +218,7 @@ class TrackerService final
   absl::CondVar fanout_cv_;
   uint64_t fanout_wakes_ ABSL_GUARDED_BY(fanout_mu_) = 0;  // new poses and stream list changes
   bool fanout_stop_ ABSL_GUARDED_BY(fanout_mu_) = false;
-  std::thread fanout_thread_;  // last: started when everything above exists
+  std::vector<std::thread> fanout_threads_;  // last: started when everything above exists
 };
 
 }  // namespace tether::service

@@ -374,20 +374,18 @@ def test_generated_malformed_requests_get_a_status(tetherd, seed, caplog):
     flagged = tally.codes.get(grpc.StatusCode.INTERNAL, 0)
     if flagged:
         print(f"malformed requests: {flagged} INTERNAL (gRPC could not parse the request)")
-    # Status messages that are not UTF-8 (grpc logs "Invalid encoding"): a
-    # known bug, test_error_details_stay_utf8 below; reported, not failed here.
-    bad_utf8 = [r for r in caplog.records if "Invalid encoding" in r.getMessage()]
-    if bad_utf8:
-        print(f"malformed requests: {len(bad_utf8)} status messages were not valid UTF-8")
+    # Status messages must be UTF-8 (gRPC logs "Invalid encoding" otherwise).
+    bad_utf8 = [r.getMessage()[:120] for r in caplog.records
+                if "Invalid encoding" in r.getMessage()]
+    assert not bad_utf8, f"seed {seed}: status messages not UTF-8: {bad_utf8[:3]}"
     assert tally.calls >= len(methods) * 3, tally.calls
     assert not tally.failures, f"seed {seed}:\n" + "\n".join(tally.failures[:30])
     assert_still_serving(tetherd, seed, tally)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "known bug: ParseOperatorName (server/identity/operator_store.cc) quotes the first 80 "
-    "bytes of a bad name, which can cut a UTF-8 character: the status message is then not "
-    "UTF-8 (gRPC requires it)"))
+# ParseOperatorName used to quote the first 80 bytes of a bad name, which could
+# cut a UTF-8 character (gRPC then logs "Invalid encoding" and the client gets
+# mangled details); it quotes characters now (server/common/text.h).
 def test_error_details_stay_utf8(tetherd, caplog):
     channel = tetherd.channel()
     get = channel.unary_unary(

@@ -611,7 +611,7 @@
       this.systemLine.textContent = `tetherd ${st.version} · source ${st.source} · up ${up} · ` +
         `${st.poses_published} poses · ${st.subscribers} subscribers · ${st.tracks} tracks · ` +
         `fusion rejections ${st.fusion_rejections} · gated UWB ${st.gated_uwb}, camera ${st.gated_camera} · ` +
-        `late ${st.late_measurements}`;
+        `late ${st.late_measurements}` + (Number(st.clock_resets) ? ` · clock resets ${st.clock_resets}` : '');
     }
 
     drawTracks() {

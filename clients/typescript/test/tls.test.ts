@@ -108,7 +108,7 @@ async function startServer(creds: grpc.ServerCredentials): Promise<{ server: grp
         .getAuthContext?.();
       cb(null, { version: "test", source: peer?.sslPeerCertificate?.subject?.CN ?? "no-client-cert", sensors: [],
         posesPublished: 0, subscribers: 0, fusionRejections: 0, gatedUwb: 0, gatedCamera: 0,
-        lateMeasurements: 0, tracks: 0, startTime: undefined });
+        lateMeasurements: 0, tracks: 0, clockResets: 0, startTime: undefined });
     },
     setTarget: (call, cb) => {
       const e = authorize(call.metadata, true);
