@@ -148,6 +148,11 @@ struct TrackingConfig {
   double imm_manoeuvre_accel_psd = 2.0;
   double imm_steady_sojourn_s = 4.0;      // mean time in a mode before switching
   double imm_manoeuvre_sojourn_s = 1.5;
+  // Without the camera (its last detection of the track older than
+  // camera_fresh), UWB range updates do not reweigh the IMM's modes: a short
+  // baseline sees only radial motion, so a tangential turn would look like
+  // steady walking and the manoeuvring mode's weight would wrongly collapse.
+  bool imm_reweigh_on_uwb_alone = true;
   // Measurements whose Mahalanobis distance to the prediction exceeds the
   // chi-square quantile at this probability are rejected (and counted).
   double gate_probability = 0.999;

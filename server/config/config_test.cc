@@ -90,6 +90,19 @@ TEST(ConfigTest, UnspecifiedKeysKeepDefaults) {
   EXPECT_DOUBLE_EQ(c->simulator.uwb_rate_hz, 50.0);
 }
 
+TEST(ConfigTest, BodyExtentAndImmReweighing) {
+  absl::StatusOr<TetherConfig> c = ParseConfig(
+      "camera: {person_sigma_tangential_m: 0.02}\ntracking: {imm_reweigh_on_uwb_alone: false}\n");
+  ASSERT_TRUE(c.ok()) << c.status();
+  EXPECT_EQ(c->camera.person_sigma_tangential_m, 0.02);
+  EXPECT_FALSE(c->tracking.imm_reweigh_on_uwb_alone);
+  c = ParseConfig("camera: {person_sigma_tangential_m: ~}\n");
+  ASSERT_TRUE(c.ok()) << c.status();
+  EXPECT_FALSE(c->camera.person_sigma_tangential_m.has_value());
+  EXPECT_TRUE(c->tracking.imm_reweigh_on_uwb_alone);
+  EXPECT_FALSE(ParseConfig("camera: {person_sigma_tangential_m: -1}\n").ok());
+}
+
 TEST(ConfigTest, TopLevelValuesRoundTrip) {
   const absl::StatusOr<TetherConfig> c = ParseConfig(R"(
 source: replay

@@ -143,11 +143,7 @@ PipelineOutput Pipeline::ProcessUwb(const UwbRanging& r) {
     }
   }
   if (candidates.empty()) return out;  // camera frames carry on alone (kUwbStale)
-  // Remembered for the next cycle's interpolation (below), whatever this one does.
-  const std::optional<absl::Time> previous_fix_time = last_uwb_fix_time_;
-  std::vector<models::Gaussian2> previous_candidates = std::move(last_uwb_candidates_);
   last_uwb_fix_time_ = r.capture_time;
-  last_uwb_candidates_ = candidates;
 
   if (target_.empty()) {
     out.target = NewEstimate(r.capture_time, TargetState::kNoTarget);
@@ -201,36 +197,12 @@ PipelineOutput Pipeline::ProcessUwb(const UwbRanging& r) {
     const double d_back = (candidates[1].mean - last_target_->mean).squaredNorm();
     chosen = d_back < d_front ? 1 : 0;
   }
-  models::Gaussian2 uwb = candidates[chosen];
-  absl::Time uwb_time = r.capture_time;
-  // The paper fuses simultaneous measurements, but the camera's frames and
-  // the UWB cycles are not synchronised: a frame captured between the
-  // previous cycle and this one is fused with the UWB fix interpolated to its
-  // capture time (the person moves up to a cycle's worth in between), and the
-  // fused estimate is stamped with that time.
-  if (fuse && previous_fix_time && previous_candidates.size() == candidates.size() &&
-      frame->capture_time >= *previous_fix_time && frame->capture_time <= r.capture_time &&
-      r.capture_time - *previous_fix_time <= 2 * config_.fusion.max_pairing_gap) {
-    // The previous cycle's fix on the same side: the candidate nearest this one.
-    const models::Gaussian2* before = &previous_candidates[0];
-    for (const models::Gaussian2& c : previous_candidates) {
-      if ((c.mean - uwb.mean).squaredNorm() < (before->mean - uwb.mean).squaredNorm()) before = &c;
-    }
-    const double span = absl::ToDoubleSeconds(r.capture_time - *previous_fix_time);
-    const double w =
-        span > 0.0 ? absl::ToDoubleSeconds(frame->capture_time - *previous_fix_time) / span : 1.0;
-    // Mean: linear in time. Covariance: the same weights on the two
-    // covariances, which bounds the interpolant's for any correlation between
-    // the two cycles' errors (independent errors would give (1-w)^2 and w^2).
-    uwb.mean = (1.0 - w) * before->mean + w * uwb.mean;
-    uwb.cov = (1.0 - w) * before->cov + w * uwb.cov;
-    uwb_time = frame->capture_time;
-  }
+  const models::Gaussian2& uwb = candidates[chosen];
 
-  TargetEstimate e = NewEstimate(uwb_time, TargetState::kUwbOnly);
+  TargetEstimate e = NewEstimate(r.capture_time, TargetState::kUwbOnly);
   SourceFix uwb_source;
   uwb_source.sensor = SourceFix::Sensor::kUwb;
-  uwb_source.measurement_time = uwb_time;
+  uwb_source.measurement_time = r.capture_time;
   uwb_source.estimate = uwb;
   uwb_source.obstructed = obstructed;
   uwb_source.used = true;
@@ -270,7 +242,7 @@ PipelineOutput Pipeline::ProcessUwb(const UwbRanging& r) {
   // (Face and body evidence refine this in the identity module.)
   e.identity_confidence = 1.0;
   last_target_ = e.position;
-  last_target_time_ = uwb_time;
+  last_target_time_ = r.capture_time;
   out.target = std::move(e);
   return out;
 }

@@ -95,10 +95,6 @@ class Pipeline {
   std::optional<models::Gaussian2> last_target_;      // last published position
   std::optional<absl::Time> last_target_time_;
   std::optional<absl::Time> last_uwb_fix_time_;
-  // The previous cycle's fix candidates (both mirrors, or the one
-  // multi-anchor fix), to interpolate the UWB fix to a camera frame's capture
-  // time between two cycles.
-  std::vector<models::Gaussian2> last_uwb_candidates_;
 
   std::map<uint64_t, Track> tracks_;
   uint64_t next_track_id_ = 1;

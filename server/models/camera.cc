@@ -375,8 +375,15 @@ absl::StatusOr<PersonFix> PersonFromKeypoints(const CameraConfig& config,
   // point the tag and the tracker follow): the body's extent (shoulders
   // +/- 0.2 m, the face 0.1 m forward, whichever parts are in view) adds an
   // isotropic error on the floor.
-  fix.ground_R.cov +=
-      Eigen::Matrix2d::Identity() * config.person_sigma_m * config.person_sigma_m;
+  {
+    const double radial = config.person_sigma_m;
+    const double tangential = config.person_sigma_tangential_m.value_or(radial);
+    Eigen::Vector2d u = fix.ground_R.mean - config.X_RC.translation().head<2>();
+    u = u.norm() > 1e-9 ? Eigen::Vector2d(u.normalized()) : Eigen::Vector2d::UnitX();
+    const Eigen::Matrix2d along = u * u.transpose();
+    fix.ground_R.cov += radial * radial * along +
+                        tangential * tangential * (Eigen::Matrix2d::Identity() - along);
+  }
   fix.keypoints_used = used;
   return fix;
 }

@@ -17,6 +17,7 @@
 //
 // Pure functions: thread-compatible, no I/O, no clock.
 
+#include <optional>
 #include <vector>
 
 #include "Eigen/Core"
@@ -54,6 +55,12 @@ struct CameraConfig {
   // centre on the floor (body extent, partial views); added isotropically to
   // a person fix's covariance. 0 = keypoint measurement noise only.
   double person_sigma_m = 0.03;
+  // person_sigma_m is along the line of sight (radial): what puts a body's
+  // keypoints before or behind its centre (the face and hands forward of the
+  // torso, the visible surface nearer than the middle). Across it
+  // (tangential) the left and right keypoints bracket the centre, so the
+  // error is smaller (docs/decisions/0004, 2026-12-21). Unset = isotropic.
+  std::optional<double> person_sigma_tangential_m;
   // Correlation of the keypoint errors within one person in one frame, in
   // [0, 1]: the share of each keypoint's pixel (sigma_c, sigma_r) and depth
   // (sigma_z) variance that is common to all the person's keypoints. Stereo

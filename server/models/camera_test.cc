@@ -388,6 +388,39 @@ TEST(PersonFromKeypointsTest, MedianIsRobustToAnOutlierDepth) {
       cov_sum / 36.0 + Eigen::Matrix2d::Identity() * body, 1e-12));
 }
 
+// The body-extent term: person_sigma_m along the line of sight from the
+// camera, person_sigma_tangential_m across it.
+TEST(PersonFromKeypointsTest, BodyExtentIsRadialAndTangential) {
+  CameraConfig config = CameraConfig::PaperDefault();
+  const std::vector<PixelMeasurement> keypoints = {
+      Keypoint(600, 100, 3.02), Keypoint(610, 150, 2.98), Keypoint(590, 150, 3.05),
+      Keypoint(605, 250, 3.00), Keypoint(595, 250, 2.97), Keypoint(602, 350, 3.01)};
+  config.person_sigma_m = 0.0;
+  config.person_sigma_tangential_m.reset();
+  auto bare = PersonFromKeypoints(config, keypoints);
+  ASSERT_TRUE(bare.ok()) << bare.status();
+  config.person_sigma_m = 0.05;
+  config.person_sigma_tangential_m = 0.01;
+  auto person = PersonFromKeypoints(config, keypoints);
+  ASSERT_TRUE(person.ok()) << person.status();
+  EXPECT_TRUE(person->ground_R.mean.isApprox(bare->ground_R.mean, 1e-12));
+  // The person is off the optical axis (column 600 of 848): the ray is oblique in R.
+  const Eigen::Vector2d u =
+      (person->ground_R.mean - config.X_RC.translation().head<2>()).normalized();
+  ASSERT_GT(std::abs(u.y()), 0.05);
+  const Eigen::Vector2d v(-u.y(), u.x());
+  const Eigen::Matrix2d added = person->ground_R.cov - bare->ground_R.cov;
+  EXPECT_NEAR(u.dot(added * u), 0.05 * 0.05, 1e-12);
+  EXPECT_NEAR(v.dot(added * v), 0.01 * 0.01, 1e-12);
+  EXPECT_NEAR(u.dot(added * v), 0.0, 1e-12);
+  // Unset, the tangential term is the radial one: isotropic.
+  config.person_sigma_tangential_m.reset();
+  person = PersonFromKeypoints(config, keypoints);
+  ASSERT_TRUE(person.ok());
+  EXPECT_TRUE((person->ground_R.cov - bare->ground_R.cov)
+                  .isApprox(Eigen::Matrix2d::Identity() * 0.0025, 1e-12));
+}
+
 // Monte Carlo: keypoints spread over a body, noise drawn with a common and an
 // independent share as the simulator does; the fix's covariance matches the
 // spread of its mean (without the body term), within 10 %.

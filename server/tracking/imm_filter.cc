@@ -60,7 +60,7 @@ void ImmFilter::Predict(double dt_s) {
 }
 
 template <typename UpdateFn>
-absl::StatusOr<UpdateResult> ImmFilter::UpdateModes(UpdateFn update) {
+absl::StatusOr<UpdateResult> ImmFilter::UpdateModes(UpdateFn update, bool reweigh) {
   const size_t n = modes_.size();
   std::vector<CvFilter> updated = filters_;
   std::vector<double> log_l(n, 0.0);
@@ -70,7 +70,7 @@ absl::StatusOr<UpdateResult> ImmFilter::UpdateModes(UpdateFn update) {
     log_l[j] = r->log_likelihood;
   }
   filters_ = std::move(updated);
-  if (n > 1) {
+  if (n > 1 && reweigh) {
     const double top = *std::max_element(log_l.begin(), log_l.end());
     double sum = 0.0;
     for (size_t j = 0; j < n; ++j) {
@@ -105,14 +105,17 @@ absl::StatusOr<UpdateResult> ImmFilter::UpdatePosition(const Eigen::Vector2d& z,
 
 absl::StatusOr<UpdateResult> ImmFilter::UpdateRanges(const std::vector<Eigen::Vector2d>& anchors_O,
                                                      const Eigen::VectorXd& ranges,
-                                                     const Eigen::MatrixXd& R, double gate) {
+                                                     const Eigen::MatrixXd& R, double gate,
+                                                     bool reweigh) {
   auto nis = RangesNis(anchors_O, ranges, R);
   if (!nis.ok()) return nis.status();
   const int dof = static_cast<int>(ranges.size());
   if (!(*nis <= gate)) return UpdateResult{*nis, dof, 0.0, false};
-  auto r = UpdateModes([&](CvFilter& f) {
-    return f.UpdateRanges(anchors_O, ranges, R, std::numeric_limits<double>::infinity());
-  });
+  auto r = UpdateModes(
+      [&](CvFilter& f) {
+        return f.UpdateRanges(anchors_O, ranges, R, std::numeric_limits<double>::infinity());
+      },
+      reweigh);
   if (r.ok()) {
     r->nis = *nis;
     r->dof = dof;

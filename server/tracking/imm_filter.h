@@ -33,9 +33,13 @@ class ImmFilter {
   // As CvFilter's; the gate applies to the mixed estimate's NIS.
   absl::StatusOr<UpdateResult> UpdatePosition(const Eigen::Vector2d& z, const Eigen::Matrix2d& R,
                                               double gate);
+  // `reweigh` = false keeps the mode probabilities as the prediction left
+  // them: for measurements blind to the difference between the modes (ranges
+  // from a short baseline see a radial manoeuvre, not a tangential one).
   absl::StatusOr<UpdateResult> UpdateRanges(const std::vector<Eigen::Vector2d>& anchors_O,
                                             const Eigen::VectorXd& ranges,
-                                            const Eigen::MatrixXd& R, double gate);
+                                            const Eigen::MatrixXd& R, double gate,
+                                            bool reweigh = true);
   absl::StatusOr<double> PositionNis(const Eigen::Vector2d& z, const Eigen::Matrix2d& R) const;
   absl::StatusOr<double> RangesNis(const std::vector<Eigen::Vector2d>& anchors_O,
                                    const Eigen::VectorXd& ranges, const Eigen::MatrixXd& R) const;
@@ -51,7 +55,7 @@ class ImmFilter {
 
  private:
   template <typename UpdateFn>
-  absl::StatusOr<UpdateResult> UpdateModes(UpdateFn update);
+  absl::StatusOr<UpdateResult> UpdateModes(UpdateFn update, bool reweigh = true);
   void Combine();
 
   std::vector<MotionMode> modes_;

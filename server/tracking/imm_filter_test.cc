@@ -95,5 +95,31 @@ TEST(ImmFilterTest, RangeUpdatesKeepTheCovariancePsdAndGateOnTheMix) {
   EXPECT_EQ(imm.x(), before);
 }
 
+// reweigh = false: the modes are updated, their probabilities are not.
+TEST(ImmFilterTest, RangeUpdateWithoutReweighingKeepsTheModeProbabilities) {
+  ImmFilter imm(kTwoModes, {3.0, 0.2}, Eigen::Matrix2d::Identity() * 0.25, 1.0);
+  const std::vector<Eigen::Vector2d> anchors = {{0.0, -0.3}, {0.0, 0.3}};
+  const Eigen::MatrixXd R = Eigen::Matrix2d::Identity() * 0.0025;
+  Eigen::VectorXd z(2);
+  // A person standing for a second: the modes' covariances part.
+  for (int k = 0; k < 50; ++k) {
+    imm.Predict(0.02);
+    for (int i = 0; i < 2; ++i) z(i) = (Eigen::Vector2d(3.0, 0.2) - anchors[i]).norm();
+    ASSERT_TRUE(imm.UpdateRanges(anchors, z, R, 1e9).ok());
+  }
+  imm.Predict(0.02);
+  ImmFilter reweighed = imm;
+  const std::vector<double> prior = imm.mode_probabilities();
+  // Ranges of a person 0.15 m from the prediction: the modes' likelihoods differ.
+  for (int i = 0; i < 2; ++i) z(i) = (Eigen::Vector2d(3.15, 0.2) - anchors[i]).norm();
+  ASSERT_TRUE(imm.UpdateRanges(anchors, z, R, 1e9, /*reweigh=*/false).ok());
+  ASSERT_TRUE(reweighed.UpdateRanges(anchors, z, R, 1e9).ok());
+  EXPECT_EQ(imm.mode_probabilities(), prior);
+  EXPECT_GT(std::abs(reweighed.mode_probabilities()[0] - prior[0]), 1e-3);
+  // The state moved towards the ranges all the same.
+  EXPECT_GT(imm.position().x(), 3.01);
+  ExpectSymmetricPsd(imm.P());
+}
+
 }  // namespace
 }  // namespace tether::tracking

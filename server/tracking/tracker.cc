@@ -511,8 +511,11 @@ void Tracker::ApplyUwb(const UwbRanging& r, std::vector<TrackEstimate>* changes)
       auto res = track.filter.UpdatePosition(g.mean, g.cov, std::numeric_limits<double>::infinity());
       return res.ok() && res->applied;
     }
+    const bool camera_fresh =
+        track.last_camera && t - *track.last_camera <= config_.tracking.camera_fresh;
     auto res = track.filter.UpdateRanges(anchors_O, z, range_cov_for(track),
-                                         std::numeric_limits<double>::infinity());
+                                         std::numeric_limits<double>::infinity(),
+                                         camera_fresh || config_.tracking.imm_reweigh_on_uwb_alone);
     return res.ok() && res->applied;
   };
   auto record_source = [&](Track& track) {
