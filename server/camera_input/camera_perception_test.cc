@@ -10,6 +10,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <functional>
 #include <iostream>
 #include <set>
 #include <string>
@@ -368,26 +369,41 @@ TEST(CameraPerceptionTest, TheDefaultIntrinsicsDoNotFitTheSequence) {
   EXPECT_THAT(s.message(), HasSubstr("frame 0: image is 600x471 but the camera intrinsics are for 848x480"));
 }
 
-TEST(CameraFeedTest, RunsASequenceThroughTheWorker) {
-  SKIP_UNLESS_PRESENT("tfpose_p3_apollo11_crew.jpg");
+// Four frames of the Apollo crew photo `spacing` apart from kStart, frame i at
+// depth depth_m(i), written to `dir`, opened, with perception for them.
+struct FeedInputs {
+  std::unique_ptr<RgbdSequenceReader> source;
+  std::unique_ptr<CameraPerception> perception;
+};
+void MakeFeedInputs(const std::string& dir, absl::Duration spacing,
+                    const std::function<double(int)>& depth_m, FeedInputs* out) {
   const cv::Mat image = cv::imread(perception::AssetImage("tfpose_p3_apollo11_crew.jpg"));
-  ScopedTempDir dir("feed");
   std::vector<TestFrame> frames;
   for (int i = 0; i < 4; ++i) {
     TestFrame f;
     f.colour = image;
-    f.depth_m = cv::Mat(image.size(), CV_32F, cv::Scalar(2.0 + 0.5 * i));
-    f.time = kStart + absl::Milliseconds(50) * i;
+    f.depth_m = cv::Mat(image.size(), CV_32F, cv::Scalar(depth_m(i)));
+    f.time = kStart + spacing * i;
     frames.push_back(f);
   }
-  testing::WriteFolderSequence(dir.path(), frames, PhotoIntrinsics(image, 1000), true);
-  absl::StatusOr<std::unique_ptr<RgbdSequenceReader>> source = RgbdSequenceReader::Open(dir.path());
+  testing::WriteFolderSequence(dir, frames, PhotoIntrinsics(image, 1000), true);
+  absl::StatusOr<std::unique_ptr<RgbdSequenceReader>> source = RgbdSequenceReader::Open(dir);
   ASSERT_TRUE(source.ok()) << source.status();
   absl::StatusOr<models::CameraConfig> camera =
       CameraConfigForSource(models::CameraConfig::PaperDefault(), (*source)->info());
   ASSERT_TRUE(camera.ok());
   absl::StatusOr<std::unique_ptr<CameraPerception>> p = CameraPerception::Create(FullConfig(), *camera);
   ASSERT_TRUE(p.ok()) << p.status();
+  out->source = *std::move(source);
+  out->perception = *std::move(p);
+}
+
+TEST(CameraFeedTest, RunsASequenceThroughTheWorker) {
+  SKIP_UNLESS_PRESENT("tfpose_p3_apollo11_crew.jpg");
+  ScopedTempDir dir("feed");
+  FeedInputs in;
+  ASSERT_NO_FATAL_FAILURE(MakeFeedInputs(dir.path(), absl::Milliseconds(50),
+                                         [](int i) { return 2.0 + 0.5 * i; }, &in));
 
   absl::Mutex mu;
   std::vector<PersonDetections> got;
@@ -395,7 +411,7 @@ TEST(CameraFeedTest, RunsASequenceThroughTheWorker) {
   CameraFeed::Options options;
   options.realtime_factor = 0.0;  // as fast as read: the worker drops what it cannot keep up with
   options.rate_hz = 0.0;
-  CameraFeed feed(*std::move(source), *std::move(p),
+  CameraFeed feed(std::move(in.source), std::move(in.perception),
                   [&](const absl::StatusOr<CameraDetections>& d) {
                     absl::MutexLock lock(&mu);
                     if (d.ok()) {
@@ -436,24 +452,10 @@ TEST(CameraFeedTest, RunsASequenceThroughTheWorker) {
 // spacing over the realtime factor.
 TEST(CameraFeedTest, PlayedAsLiveFramesAreStampedWhenShown) {
   SKIP_UNLESS_PRESENT("tfpose_p3_apollo11_crew.jpg");
-  const cv::Mat image = cv::imread(perception::AssetImage("tfpose_p3_apollo11_crew.jpg"));
   ScopedTempDir dir("feed-live");
-  std::vector<TestFrame> frames;
-  for (int i = 0; i < 4; ++i) {
-    TestFrame f;
-    f.colour = image;
-    f.depth_m = cv::Mat(image.size(), CV_32F, cv::Scalar(2.5));
-    f.time = kStart + absl::Milliseconds(100) * i;  // recorded years before "now"
-    frames.push_back(f);
-  }
-  testing::WriteFolderSequence(dir.path(), frames, PhotoIntrinsics(image, 1000), true);
-  absl::StatusOr<std::unique_ptr<RgbdSequenceReader>> source = RgbdSequenceReader::Open(dir.path());
-  ASSERT_TRUE(source.ok()) << source.status();
-  absl::StatusOr<models::CameraConfig> camera =
-      CameraConfigForSource(models::CameraConfig::PaperDefault(), (*source)->info());
-  ASSERT_TRUE(camera.ok());
-  absl::StatusOr<std::unique_ptr<CameraPerception>> p = CameraPerception::Create(FullConfig(), *camera);
-  ASSERT_TRUE(p.ok()) << p.status();
+  FeedInputs in;  // recorded years before "now"
+  ASSERT_NO_FATAL_FAILURE(
+      MakeFeedInputs(dir.path(), absl::Milliseconds(100), [](int) { return 2.5; }, &in));
 
   absl::Mutex mu;
   std::vector<PersonDetections> got;
@@ -462,7 +464,7 @@ TEST(CameraFeedTest, PlayedAsLiveFramesAreStampedWhenShown) {
   options.rate_hz = 0.0;
   options.play_as_live = true;
   options.clock = MonotonicWallClock::Get();
-  CameraFeed feed(*std::move(source), *std::move(p),
+  CameraFeed feed(std::move(in.source), std::move(in.perception),
                   [&](const absl::StatusOr<CameraDetections>& d) {
                     absl::MutexLock lock(&mu);
                     if (d.ok()) got.push_back(d->detections);

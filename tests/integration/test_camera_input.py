@@ -44,22 +44,32 @@ def write_depth_png(path, width, height, value_mm):
         f.write(png)
 
 
-@pytest.fixture
-def sequence(tmp_path):
+def write_photo_sequence(root, frames, depth_mm, times=None):
+    """An RGB-D sequence folder at `root`: `frames` frames of the test photo
+    (links to the asset itself, not copies) over one flat depth image of
+    `depth_mm`, and, with `times` (seconds), their capture times. Skips the
+    test when the photo or the pose model is absent."""
     photo = os.path.join(assets_dir(), "images", PHOTO)
     for path in (photo, POSE_MODEL()):
         if not os.path.exists(path):
             pytest.skip(f"test asset {path} not found (set TETHER_ASSETS_DIR)")
-    root = tmp_path / "seq"
     (root / "colour").mkdir(parents=True)
     (root / "depth").mkdir()
-    for i in range(4):
-        os.symlink(photo, root / "colour" / f"{i:06d}.jpg")  # the asset itself, not a copy
-        write_depth_png(root / "depth" / f"{i:06d}.png", WIDTH, HEIGHT, DEPTH_MM)
+    write_depth_png(root / "depth.png", WIDTH, HEIGHT, depth_mm)
+    for i in range(frames):
+        os.symlink(photo, root / "colour" / f"{i:06d}.jpg")
+        os.symlink(root / "depth.png", root / "depth" / f"{i:06d}.png")
+    if times is not None:
+        (root / "times.txt").write_text("".join(f"{t:.3f}\n" for t in times))
     (root / "intrinsics.yaml").write_text(
         f"width: {WIDTH}\nheight: {HEIGHT}\nfx: 600\nfy: 600\ncx: {WIDTH / 2}\ncy: {HEIGHT / 2}\n"
         "depth_scale: 1000\n")
     return root
+
+
+@pytest.fixture
+def sequence(tmp_path):
+    return write_photo_sequence(tmp_path / "seq", 4, DEPTH_MM)
 
 
 def camera_status(client):

@@ -24,8 +24,8 @@ import pytest
 
 from helpers import Collector
 from tether_client import tracker_pb2 as pb
-from test_camera_input import HEIGHT, PHOTO, POSE_MODEL, WIDTH, assets_dir, write_depth_png
-from test_serial import Board, uwb_status, wait_until
+from test_camera_input import POSE_MODEL, write_photo_sequence
+from test_serial import board, uwb_status, wait_until  # noqa: F401 (board: a fixture)
 
 CYCLES = 1000
 CYCLE_THREADS = 4
@@ -205,31 +205,8 @@ STALL_S = 3600.0
 
 @pytest.fixture
 def stalling_sequence(tmp_path):
-    photo = os.path.join(assets_dir(), "images", PHOTO)
-    for path in (photo, POSE_MODEL()):
-        if not os.path.exists(path):
-            pytest.skip(f"test asset {path} not found (set TETHER_ASSETS_DIR)")
-    root = tmp_path / "stall"
-    (root / "colour").mkdir(parents=True)
-    (root / "depth").mkdir()
-    write_depth_png(root / "depth.png", WIDTH, HEIGHT, 2000)
-    times = []
-    for i in range(FRAMES + 1):
-        os.symlink(photo, root / "colour" / f"{i:06d}.jpg")
-        os.symlink(root / "depth.png", root / "depth" / f"{i:06d}.png")
-        times.append(i * FRAME_PERIOD_S if i < FRAMES else (FRAMES - 1) * FRAME_PERIOD_S + STALL_S)
-    (root / "times.txt").write_text("".join(f"{t:.3f}\n" for t in times))
-    (root / "intrinsics.yaml").write_text(
-        f"width: {WIDTH}\nheight: {HEIGHT}\nfx: 600\nfy: 600\ncx: {WIDTH / 2}\ncy: {HEIGHT / 2}\n"
-        "depth_scale: 1000\n")
-    return root
-
-
-@pytest.fixture
-def board(tmp_path):
-    b = Board(str(tmp_path / "ttyUWB"))
-    yield b
-    b.close()
+    times = [i * FRAME_PERIOD_S for i in range(FRAMES)] + [(FRAMES - 1) * FRAME_PERIOD_S + STALL_S]
+    return write_photo_sequence(tmp_path / "stall", FRAMES + 1, 2000, times)
 
 
 def camera_status(client):
