@@ -1,5 +1,6 @@
 #include "server/engine/engine.h"
 
+#include <algorithm>
 #include <utility>
 
 #include "absl/strings/str_cat.h"
@@ -260,6 +261,18 @@ void Engine::PublishSnapshot() {
   now_ = source_now_;
 }
 
+absl::Duration Engine::SleepBeforeNextPoll() const {
+  // Clients' inputs and ticks are served at least every kLoopPeriod; a
+  // source that knows when its next event is due is polled right then, so a
+  // simulated measurement is published as soon as it is available, not up
+  // to a loop period later.
+  if (finished_.HasBeenNotified() || options_.speed <= 0) return kLoopPeriod;
+  const std::optional<absl::Time> next = source_->NextAvailableTime();
+  if (!next || *next == absl::InfiniteFuture()) return kLoopPeriod;
+  const absl::Time next_wall = wall_start_ + (*next - source_start_) / options_.speed;
+  return std::clamp(next_wall - clock_->Now(), absl::ZeroDuration(), kLoopPeriod);
+}
+
 void Engine::Run() {
   bool more = true;
   absl::Time last_tick = absl::InfinitePast();
@@ -341,7 +354,7 @@ void Engine::Run() {
       absl::SleepFor(absl::Milliseconds(10));
       continue;
     }
-    if (options_.speed > 0 || finished_.HasBeenNotified()) absl::SleepFor(kLoopPeriod);
+    if (options_.speed > 0 || finished_.HasBeenNotified()) absl::SleepFor(SleepBeforeNextPoll());
   }
 }
 

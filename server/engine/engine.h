@@ -122,6 +122,8 @@ class Engine {
   Engine(const config::TetherConfig& config, std::unique_ptr<SourceInterface> source,
          EngineOptions options, ClockInterface* clock);
   void Run();
+  // How long the loop sleeps before its next poll (engine thread).
+  absl::Duration SleepBeforeNextPoll() const;
   // Runs the pipeline on one measurement (or applies a target change).
   void Dispatch(const std::variant<Measurement, TargetChange>& input, absl::Time now);
   // Records and hands an output to the observers.

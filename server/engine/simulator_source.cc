@@ -22,6 +22,10 @@ class SimulatorSource final : public SourceInterface {
     return t;
   }
 
+  std::optional<absl::Time> NextAvailableTime() const override {
+    return sim_->NextAvailableTime();
+  }
+
   bool Poll(absl::Time until, std::vector<SourceEvent>* out) override {
     events_.clear();
     sim_->Step(until, &events_);

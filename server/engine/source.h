@@ -49,6 +49,10 @@ class SourceInterface {
   // Appends every event with available_time <= until, in that order. Returns
   // false once the source has ended (no event will follow).
   virtual bool Poll(absl::Time until, std::vector<SourceEvent>* out) = 0;
+  // When the next event will be available, if the source knows (the
+  // simulator does; live sensors do not): the engine wakes for it instead of
+  // finding it at its next poll, up to kLoopPeriod later.
+  virtual std::optional<absl::Time> NextAvailableTime() const { return std::nullopt; }
   // True when the events are already in dispatch order (a recording): the
   // engine then bypasses its reorder queue so a replay reproduces exactly.
   virtual bool in_dispatch_order() const { return false; }

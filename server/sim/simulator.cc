@@ -274,6 +274,15 @@ absl::Time Simulator::SampleTime(const Stream& s, int64_t k) const {
   return start_ + absl::Nanoseconds(static_cast<int64_t>(std::llround(ns)));
 }
 
+absl::Time Simulator::NextAvailableTime() const {
+  absl::Time next = absl::InfiniteFuture();
+  for (const Stream& stream : streams_) {
+    if (!stream.enabled) continue;
+    next = std::min(next, SampleTime(stream, stream.next) + stream.latency);
+  }
+  return next <= end_ ? next : absl::InfiniteFuture();
+}
+
 void Simulator::Step(absl::Time until, std::vector<SimEvent>* out) {
   const absl::Time limit = std::min(until, end_);
   if (limit == absl::InfiniteFuture()) return;  // endless run: needs a finite until

@@ -170,6 +170,9 @@ class Simulator {
   absl::Time end_time() const { return end_; }
   // True once a bounded run has been stepped to its end: no more events.
   bool finished() const { return now_ >= end_; }
+  // When the next event Step has not emitted becomes available (so a caller
+  // pacing the run in real time can wake for it); InfiniteFuture when none.
+  absl::Time NextAvailableTime() const;
 
   // Unit-norm kEmbeddingDim identity embeddings of a simulated person, to enroll
   // the simulated operator; empty for an unknown id.

@@ -180,6 +180,33 @@ Eigen::Vector3d AxisPoint(const config::TetherConfig& config, const Eigen::Vecto
 
 // ---- Creation and identities -------------------------------------------------------
 
+// NextAvailableTime says exactly when Step will next have something: nothing
+// just before it, at least one event at it; the end of a bounded run ends it.
+TEST(SimulatorTest, NextAvailableTimeIsWhenTheNextEventIsDue) {
+  config::TetherConfig config = MakeConfig("default", 2);
+  config.simulator.duration_s = 2.0;
+  std::unique_ptr<Simulator> sim = MakeSim(config);
+  ASSERT_NE(sim, nullptr);
+  std::vector<SimEvent> events;
+  absl::Time last = Start();
+  for (int k = 0; k < 300; ++k) {
+    const absl::Time next = sim->NextAvailableTime();
+    if (next == absl::InfiniteFuture()) break;
+    ASSERT_GE(next, last);
+    events.clear();
+    sim->Step(next - absl::Nanoseconds(1), &events);
+    EXPECT_TRUE(events.empty()) << k;
+    sim->Step(next, &events);
+    ASSERT_FALSE(events.empty()) << k;
+    for (const SimEvent& e : events) EXPECT_EQ(e.available_time, next);
+    last = next;
+  }
+  // Stepped to the end, nothing is due any more.
+  events.clear();
+  sim->Step(Start() + absl::Seconds(10), &events);
+  EXPECT_EQ(sim->NextAvailableTime(), absl::InfiniteFuture());
+}
+
 TEST(SimulatorTest, RejectsBadConfiguration) {
   auto config = MakeConfig("nowhere", 1);
   auto sim = Simulator::Create(config, Start());
