@@ -161,7 +161,9 @@ def test_short_deadlines_expire_and_the_server_carries_on(tetherd):
         "/tether.v1.Tracker/GetSystemStatus",
         request_serializer=pb.GetSystemStatusRequest.SerializeToString,
         response_deserializer=pb.SystemStatus.FromString)
-    for timeout in (1e-6, 1e-4):
+    # Deadlines no call can meet (a loopback call can finish within 100 us:
+    # 1e-4 s was met once under ASan).
+    for timeout in (1e-9, 1e-6):
         with pytest.raises(grpc.RpcError) as e:
             status(pb.GetSystemStatusRequest(), timeout=timeout)
         assert e.value.code() == grpc.StatusCode.DEADLINE_EXCEEDED, e.value
