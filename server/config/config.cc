@@ -489,6 +489,7 @@ void ReadUwb(Context& ctx, const YAML::Node& node, const std::string& path,
           {{"baseline_sigma_m", Number(ctx, &out->baseline_sigma_m, Range::NonNegative())},
            {"infeasibility_tolerance_sigma",
             Number(ctx, &out->infeasibility_tolerance_sigma, Range::NonNegative())},
+           {"range_circle_curvature", Boolean(ctx, &out->range_circle_curvature)},
            {"spacing_m", OptionalNumber(ctx, &spacing_m, Range::Positive())},
            {"anchors",
             [&](const YAML::Node& n, const std::string& p) {

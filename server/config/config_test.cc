@@ -103,6 +103,19 @@ TEST(ConfigTest, BodyExtentAndImmReweighing) {
   EXPECT_FALSE(ParseConfig("camera: {person_sigma_tangential_m: -1}\n").ok());
 }
 
+TEST(ConfigTest, RangeCircleCurvature) {
+  absl::StatusOr<TetherConfig> c = ParseConfig("uwb: {spacing_m: 0.6}\n");
+  ASSERT_TRUE(c.ok()) << c.status();
+  EXPECT_TRUE(c->uwb.range_circle_curvature);
+  c = ParseConfig("uwb: {range_circle_curvature: false}\n");
+  ASSERT_TRUE(c.ok()) << c.status();
+  EXPECT_FALSE(c->uwb.range_circle_curvature);
+  c = ParseConfig("uwb: {range_circle_curvature: 3}\n");
+  ASSERT_FALSE(c.ok());
+  EXPECT_NE(c.status().message().find("uwb.range_circle_curvature"), std::string::npos)
+      << c.status();
+}
+
 TEST(ConfigTest, TopLevelValuesRoundTrip) {
   const absl::StatusOr<TetherConfig> c = ParseConfig(R"(
 source: replay

@@ -101,6 +101,32 @@ bool IsObstructed(const ObstructionRule& rule, const RangeDiagnostics& diag) {
   return false;
 }
 
+// The fix is precise in range and poor in bearing: given the fix p at range r
+// from the baseline midpoint m, the tag lies on (about) the same circle at a
+// bearing off by delta ~ N(0, sigma_theta^2), sigma_theta = sigma_t / r with
+// sigma_t the tangential standard deviation. Then, in the fix's radial and
+// tangential directions,
+//   tag - p = r (cos delta - 1) u_r + r sin delta u_t,
+// and the radial part, which the linearisation drops, has the second moment
+//   r^2 E[(1 - cos delta)^2] = r^2 (3/2 - 2 exp(-sigma_theta^2 / 2)
+//                                   + exp(-2 sigma_theta^2) / 2)
+// (E[cos k delta] = exp(-k^2 sigma_theta^2 / 2)), 3 sigma_t^4 / (4 r^2) for
+// small sigma_theta; its cross moment with the tangential part is zero by
+// symmetry. Added along u_r. Without it the 95 % ellipse of a fix 4 m away
+// with a 1 m tangential sigma is 5 cm wide, and the tag sits 12 cm off it.
+void AddRangeCircleCurvature(const Eigen::Vector2d& m, Gaussian2* fix) {
+  const Eigen::Vector2d d = fix->mean - m;
+  const double r = d.norm();
+  if (!(r > kMinBaselineM)) return;
+  const Eigen::Vector2d u_r = d / r;
+  const Eigen::Vector2d u_t = RotatePlus90(u_r);
+  const double var_theta = u_t.dot(fix->cov * u_t) / (r * r);
+  const double bend = r * r *
+                      (1.5 - 2.0 * std::exp(-0.5 * var_theta) + 0.5 * std::exp(-2.0 * var_theta));
+  if (!(bend > 0.0)) return;  // rounding at tiny var_theta
+  fix->cov = Symmetrised(fix->cov + bend * u_r * u_r.transpose());
+}
+
 }  // namespace
 
 double RangeOffsetModel::Offset(double measured_m) const {
@@ -301,6 +327,10 @@ absl::StatusOr<TwoAnchorFix> SolveTwoAnchors(const UwbConfig& config, double d1_
   fix.back.mean = m + b.s * e - t * n;
   fix.back.cov = Symmetrised(R_RB_back * C_st * R_RB_back.transpose());
   fix.near_baseline = t < 2.0 * t_f;
+  if (config.range_circle_curvature) {
+    AddRangeCircleCurvature(m, &fix.front);
+    AddRangeCircleCurvature(m, &fix.back);
+  }
   if (!fix.front.mean.allFinite() || !fix.front.cov.allFinite()) {
     // Only reachable with absurd magnitudes (squares overflowing).
     return absl::InvalidArgumentError(

@@ -86,6 +86,12 @@ struct UwbConfig {
   // Q < 0 (circles that do not quite meet, near the baseline) is accepted and
   // clamped to t = 0 when it is within this many standard deviations of Q.
   double infeasibility_tolerance_sigma = 3.0;
+  // Adds the second-order term of the fix's bend along its range circle to
+  // the covariance (SolveTwoAnchors): the linearised ellipse is a straight
+  // sliver along the tangent, while a bearing error d moves the fix along the
+  // circle, r (1 - cos d) off that tangent. Off, the covariance is the paper's
+  // first-order one (eq. 10).
+  bool range_circle_curvature = true;
   // The paper's layout: generic anchor at y = -d3/2, master at y = +d3/2, both at x = 0.
   static UwbConfig PaperDefault(double d3_m = 0.6);
 };
@@ -127,6 +133,8 @@ struct TwoAnchorFix {
 // is regularised (see docs/models.md) so the covariance grows but stays finite;
 // inside that zone (near_baseline) the s-t covariance is also blended towards
 // its exact value on the baseline, so that the ellipse is not a sliver.
+// With config.range_circle_curvature, each fix's covariance also holds the
+// radial second moment of the bend along the range circle (see uwb.cc).
 absl::StatusOr<TwoAnchorFix> SolveTwoAnchors(const UwbConfig& config, double d1_m, double d2_m,
                                              double sigma1_m, double sigma2_m);
 

@@ -224,7 +224,8 @@ TEST(UwbCovarianceTest, Eq10SymmetricCaseExactFromJacobian) {
 
 TEST(UwbCovarianceTest, Eq10SymmetricCaseFromSolverFarFromBaseline) {
   const double d3 = 0.6, sigma = 0.05, sigma3 = 0.01;
-  const UwbConfig config = UwbConfig::PaperDefault(d3);
+  UwbConfig config = UwbConfig::PaperDefault(d3);
+  config.range_circle_curvature = false;  // eq. 10 is first order
   for (double d : {2.0, 3.0, 5.0, 10.0}) {
     auto fix = SolveTwoAnchors(config, d, d, sigma, sigma);
     ASSERT_TRUE(fix.ok());
@@ -244,7 +245,8 @@ TEST(UwbCovarianceTest, RegularisationNegligibleFarFromBaseline) {
   // so "far" is an angle as much as a distance: within 20 deg of broadside and
   // beyond 2 m it moves the standard deviations by less than 1e-3 relative
   // (about (t_f / t)^4 / 4; 1.5e-3 at 25 deg, 1 % at 40 deg).
-  const UwbConfig config = Layout({0.2, 0.1}, -0.4, 0.6, 0.05, 0.01);
+  UwbConfig config = Layout({0.2, 0.1}, -0.4, 0.6, 0.05, 0.01);
+  config.range_circle_curvature = false;  // compared with the first-order covariance
   const Geometry g = BaselineGeometry(config);
   for (double dist : {2.0, 4.0, 8.0, 15.0}) {
     for (double bearing_deg : {-20.0, -10.0, 0.0, 10.0, 20.0}) {
@@ -322,27 +324,83 @@ TEST(UwbMonteCarloTest, LinearisedCovarianceMatchesWhereLinearisationHolds) {
   }
 }
 
-TEST(UwbMonteCarloTest, PaperLayoutLateralAxisMatchesRadialAxisIsOptimisticAtRange) {
+TEST(UwbMonteCarloTest, PaperLayoutRadialAxisNeedsTheRangeCircleCurvature) {
   // With the paper's 0.6 m baseline and 5 cm ranging the bearing spread is
   // large (0.12 rad at 8 m broadside): the lateral (major) variance is well
-  // linearised, but the fix bends along the range circle, so the radial
-  // (minor) variance exceeds the linearised one beyond about 1.5 m. This
-  // documents a limitation of eq. 6, see docs/models.md.
-  const UwbConfig config = UwbConfig::PaperDefault();
+  // linearised, but the fix bends along the range circle. The first-order
+  // covariance (eq. 10) misses the bend, so beyond about 1.5 m the radial
+  // (minor) second moment about the tag exceeds it; the curvature term
+  // (UwbConfig::range_circle_curvature) accounts for it.
+  UwbConfig first_order = UwbConfig::PaperDefault();
+  first_order.range_circle_curvature = false;
+  const UwbConfig curved = UwbConfig::PaperDefault();
   std::mt19937_64 rng(kSeed + 1);
   for (double dist : {1.0, 2.0, 4.0, 8.0}) {
     const Eigen::Vector2d p(dist, 0.0);
-    const std::vector<Eigen::Vector2d> fixes = SampleFixes(config, p, true, 20000, rng);
-    auto nominal = SolveTwoAnchors(config, Range(p, config.anchors[0].p_RA),
-                                   Range(p, config.anchors[1].p_RA), 0.05, 0.05);
-    ASSERT_TRUE(nominal.ok());
-    const Eigen::Matrix2d sample = SampleCovariance<2>(fixes);
-    EXPECT_NEAR(sample(1, 1) / nominal->front.cov(1, 1), 1.0, 0.10) << dist;  // lateral
-    const double radial_ratio = sample(0, 0) / nominal->front.cov(0, 0);
+    const std::vector<Eigen::Vector2d> fixes = SampleFixes(curved, p, true, 20000, rng);
+    ASSERT_EQ(fixes.size(), 20000u);
+    // Second moments about the tag: the bend also biases the fix inwards.
+    Eigen::Matrix2d moment = Eigen::Matrix2d::Zero();
+    for (const Eigen::Vector2d& f : fixes) moment += (f - p) * (f - p).transpose();
+    moment /= static_cast<double>(fixes.size());
+    const double d1 = Range(p, curved.anchors[0].p_RA), d2 = Range(p, curved.anchors[1].p_RA);
+    auto linear = SolveTwoAnchors(first_order, d1, d2, 0.05, 0.05);
+    auto bent = SolveTwoAnchors(curved, d1, d2, 0.05, 0.05);
+    ASSERT_TRUE(linear.ok() && bent.ok());
+    EXPECT_NEAR(moment(1, 1) / linear->front.cov(1, 1), 1.0, 0.10) << dist;  // lateral
+    EXPECT_NEAR(bent->front.cov(1, 1), linear->front.cov(1, 1), 1e-12) << dist;
+    const double first_order_ratio = moment(0, 0) / linear->front.cov(0, 0);
+    const double curved_ratio = moment(0, 0) / bent->front.cov(0, 0);
     if (dist <= 1.0) {
-      EXPECT_NEAR(radial_ratio, 1.0, 0.10) << dist;
+      EXPECT_NEAR(first_order_ratio, 1.0, 0.10) << dist;
     } else if (dist >= 4.0) {
-      EXPECT_GT(radial_ratio, 1.5) << dist;
+      EXPECT_GT(first_order_ratio, 1.5) << dist;
+    }
+    EXPECT_NEAR(curved_ratio, 1.0, 0.15) << dist;
+  }
+}
+
+TEST(UwbCovarianceTest, CurvatureTermIsTheRadialMomentOfTheBend) {
+  // The term added along the fix's radial direction is r^2 E[(1 - cos d)^2]
+  // for a bearing error d ~ N(0, sigma_t^2 / r^2): checked against a Monte
+  // Carlo of d, and against 3 sigma_t^4 / (4 r^2) where sigma_t / r is small.
+  UwbConfig first_order = Layout({0.3, -0.2}, 0.5, 0.6, 0.05, 0.01);
+  first_order.range_circle_curvature = false;
+  UwbConfig curved = first_order;
+  curved.range_circle_curvature = true;
+  const Geometry g = BaselineGeometry(curved);
+  std::mt19937_64 rng(kSeed + 2);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  for (double dist : {1.5, 3.0, 6.0}) {
+    for (double bearing_deg : {-40.0, 0.0, 25.0}) {
+      const double b = bearing_deg * kPi / 180.0;
+      const Eigen::Vector2d p = g.m + dist * (std::sin(b) * g.e + std::cos(b) * g.n);
+      const double d1 = Range(p, curved.anchors[0].p_RA), d2 = Range(p, curved.anchors[1].p_RA);
+      auto linear = SolveTwoAnchors(first_order, d1, d2, 0.05, 0.05);
+      auto bent = SolveTwoAnchors(curved, d1, d2, 0.05, 0.05);
+      ASSERT_TRUE(linear.ok() && bent.ok());
+      for (const auto& [lin, cur] : {std::pair{&linear->front, &bent->front},
+                                     std::pair{&linear->back, &bent->back}}) {
+        const Eigen::Vector2d d = lin->mean - g.m;
+        const double r = d.norm();
+        const Eigen::Vector2d u_r = d / r, u_t(-u_r.y(), u_r.x());
+        const double sigma_t = std::sqrt(u_t.dot(lin->cov * u_t));
+        const Eigen::Matrix2d added = cur->cov - lin->cov;
+        const double bend = u_r.dot(added * u_r);
+        // Only along u_r.
+        EXPECT_NEAR(u_t.dot(added * u_t), 0.0, 1e-12 * bend);
+        EXPECT_NEAR(u_t.dot(added * u_r), 0.0, 1e-12 * bend);
+        double mc = 0.0;
+        constexpr int kSamples = 200000;
+        for (int i = 0; i < kSamples; ++i) {
+          const double delta = sigma_t / r * n01(rng);
+          mc += r * r * (1.0 - std::cos(delta)) * (1.0 - std::cos(delta));
+        }
+        mc /= kSamples;
+        EXPECT_NEAR(bend / mc, 1.0, 0.03) << dist << " m, " << bearing_deg << " deg";
+        const double small_angle = 3.0 * std::pow(sigma_t, 4) / (4.0 * r * r);
+        EXPECT_NEAR(bend / small_angle, 1.0, 4.0 * (sigma_t / r) * (sigma_t / r) + 1e-6);
+      }
     }
   }
 }
