@@ -1,7 +1,6 @@
 #include "server/service/tracker_service.h"
 
 #include <algorithm>
-
 #include <cmath>
 #include <deque>
 #include <map>

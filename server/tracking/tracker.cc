@@ -16,8 +16,6 @@ namespace tether::tracking {
 namespace {
 
 constexpr double kInitialVelocitySigma = 1.0;  // [m/s] of a new track
-// A camera gap this long before the operator is seen again means re-acquisition.
-constexpr absl::Duration kReacquireGap = absl::Seconds(1);
 // Camera frames agreeing with a UWB-updated operator track that confirm it on return.
 constexpr int kReacquireFrames = 3;
 // Tentative tracks not seen again within this are dropped.
