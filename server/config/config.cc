@@ -918,6 +918,10 @@ void ReadRoot(Context& ctx, const YAML::Node& root, TetherConfig* out) {
                {"max_rate_hz_default", Number(ctx, &s.max_rate_hz_default, Range::NonNegative())},
                {"heartbeat_ms",
                 DurationIn(ctx, &s.heartbeat, absl::Milliseconds(1), Range::Positive())},
+               {"keepalive_ms",
+                DurationIn(ctx, &s.keepalive, absl::Milliseconds(1), Range::NonNegative())},
+               {"keepalive_timeout_ms",
+                DurationIn(ctx, &s.keepalive_timeout, absl::Milliseconds(1), Range::Positive())},
                {"tls",
                 [&](const YAML::Node& tn, const std::string& tp) {
                   ReadMap(ctx, tn, tp,

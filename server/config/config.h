@@ -60,6 +60,13 @@ struct ServiceConfig {
   int max_message_bytes = 4 * 1024 * 1024;
   double max_rate_hz_default = 0.0;       // 0 = every update
   absl::Duration heartbeat = absl::Seconds(1);
+  // HTTP/2 keepalive: the server pings each connection with calls this often
+  // and closes it when the ping is not answered within keepalive_timeout, so a
+  // client that hung, was suspended or vanished without closing (a robot
+  // powered off, a dropped Wi-Fi link) stops holding streams and buffers
+  // (performance.md). Zero = off (gRPC's default, two hours).
+  absl::Duration keepalive = absl::Seconds(10);
+  absl::Duration keepalive_timeout = absl::Seconds(5);
 };
 
 struct FusionConfig {

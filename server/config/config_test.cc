@@ -103,6 +103,22 @@ TEST(ConfigTest, BodyExtentAndImmReweighing) {
   EXPECT_FALSE(ParseConfig("camera: {person_sigma_tangential_m: -1}\n").ok());
 }
 
+TEST(ConfigTest, Keepalive) {
+  absl::StatusOr<TetherConfig> c = ParseConfig("service: {heartbeat_ms: 500}\n");
+  ASSERT_TRUE(c.ok()) << c.status();
+  EXPECT_EQ(c->service.keepalive, absl::Seconds(10));
+  EXPECT_EQ(c->service.keepalive_timeout, absl::Seconds(5));
+  c = ParseConfig("service: {keepalive_ms: 0, keepalive_timeout_ms: 250}\n");
+  ASSERT_TRUE(c.ok()) << c.status();
+  EXPECT_EQ(c->service.keepalive, absl::ZeroDuration());
+  EXPECT_EQ(c->service.keepalive_timeout, absl::Milliseconds(250));
+  c = ParseConfig("service: {keepalive_timeout_ms: 0}\n");
+  ASSERT_FALSE(c.ok());
+  EXPECT_NE(c.status().message().find("service.keepalive_timeout_ms"), std::string::npos)
+      << c.status();
+  EXPECT_FALSE(ParseConfig("service: {keepalive_ms: -1}\n").ok());
+}
+
 TEST(ConfigTest, RangeCircleCurvature) {
   absl::StatusOr<TetherConfig> c = ParseConfig("uwb: {spacing_m: 0.6}\n");
   ASSERT_TRUE(c.ok()) << c.status();

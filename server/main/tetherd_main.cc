@@ -9,9 +9,11 @@
 #include <signal.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
-#include <functional>
+#include <cstdint>
 #include <cstdio>
+#include <functional>
 #include <fstream>
 #include <iostream>
 #include <memory>
@@ -277,6 +279,14 @@ int Main(int argc, char** argv) {
   builder.SetResourceQuota(quota);
   builder.SetMaxReceiveMessageSize(config.service.max_message_bytes);
   builder.SetMaxSendMessageSize(config.service.max_message_bytes);
+  if (config.service.keepalive > absl::ZeroDuration()) {
+    // Pings only connections with calls: an idle channel holds no stream.
+    auto ms = [](absl::Duration d) {
+      return static_cast<int>(std::min<int64_t>(absl::ToInt64Milliseconds(d), INT32_MAX));
+    };
+    builder.AddChannelArgument(GRPC_ARG_KEEPALIVE_TIME_MS, ms(config.service.keepalive));
+    builder.AddChannelArgument(GRPC_ARG_KEEPALIVE_TIMEOUT_MS, ms(config.service.keepalive_timeout));
+  }
   builder.RegisterService(&tracker);
   std::unique_ptr<grpc::Server> server = builder.BuildAndStart();
   if (server == nullptr || port == 0) {

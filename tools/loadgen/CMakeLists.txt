@@ -23,4 +23,20 @@ if(TARGET tetherd)
             --subscribers 7 --stalled 1 --warmup_s 1 --duration_s 2 --check --check_min_rate_hz 25
     WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
   set_tests_properties(tether_loadgen_smoke_two_fanout_threads PROPERTIES LABELS load TIMEOUT 15)
+  # Stalled subscribers in a frozen (SIGSTOPped) child process: nothing reads
+  # their sockets; the readers must still be served (--check).
+  add_test(NAME tether_loadgen_smoke_frozen_stalled
+    COMMAND tether_loadgen --spawn_server $<TARGET_FILE:tetherd> --subscribers 5 --stalled 3
+            --stalled_frozen --warmup_s 1 --duration_s 2 --check --check_min_rate_hz 25
+    WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+  set_tests_properties(tether_loadgen_smoke_frozen_stalled PROPERTIES LABELS load TIMEOUT 20)
+  # With a 1 s keepalive (1 s timeout) the server closes the frozen
+  # connections within the 4 s window, and the readers carry on.
+  add_test(NAME tether_loadgen_keepalive_closes_frozen
+    COMMAND tether_loadgen --spawn_server $<TARGET_FILE:tetherd>
+            --spawn_config ${CMAKE_CURRENT_SOURCE_DIR}/keepalive_1s.yaml
+            --subscribers 5 --stalled 3 --stalled_frozen --warmup_s 1 --duration_s 4 --check
+            --check_min_rate_hz 25 --check_frozen_closed
+    WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+  set_tests_properties(tether_loadgen_keepalive_closes_frozen PROPERTIES LABELS load TIMEOUT 25)
 endif()

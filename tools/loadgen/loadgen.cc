@@ -3,6 +3,7 @@
 //   tether_loadgen --target 127.0.0.1:50051 --subscribers 100 --duration_s 30
 //       [--stalled 100] [--max_rate_hz 0] [--server_pid PID] [--json out.json]
 //   tether_loadgen --spawn_server build/server/main/tetherd [--spawn_config FILE] ...
+//   tether_loadgen ... --stalled 100 --stalled_frozen
 //
 // Every subscriber is a gRPC callback-API reactor (ClientReadReactor): no
 // thread per subscriber; gRPC's own callback threads run them. By default each
@@ -10,7 +11,14 @@
 // clients; --channels K spreads them over K connections instead. Stalled
 // subscribers (--stalled M) open the stream and never read; they always get
 // connections of their own so they cannot hold back the others' connection
-// flow-control window.
+// flow-control window. In this process gRPC's transport still reads their
+// sockets and buffers what arrives (a stalled stream is one whose application
+// does not read, not one whose TCP window closes). With --stalled_frozen they
+// live in a child process instead (this binary, re-executed), which opens its
+// streams and then stops itself with SIGSTOP: nothing reads those sockets, the
+// kernel's buffers and the HTTP/2 flow-control windows fill, and the server
+// meets what a hung or suspended client does to it. The child is killed at the
+// end; its streams' poses are not counted.
 //
 // Measured over [warm-up end, warm-up end + duration_s]: poses delivered per
 // subscriber (rate mean/min/max), sequence gaps and reorders of the reading
@@ -69,6 +77,13 @@ ABSL_FLAG(std::string, spawn_server, "",
           "start this tetherd binary on a free loopback port (overrides --target) and stop it "
           "at the end");
 ABSL_FLAG(std::string, spawn_config, "", "--config for the spawned tetherd");
+ABSL_FLAG(bool, stalled_frozen, false,
+          "run the --stalled subscribers in a child process that stops itself (SIGSTOP) once "
+          "its streams are open, so that nothing reads their sockets");
+ABSL_FLAG(bool, frozen_child, false, "internal: the --stalled_frozen child");
+ABSL_FLAG(bool, check_frozen_closed, false,
+          "with --check and --stalled_frozen: also fail unless the server closed every frozen "
+          "connection by the end of the window (service.keepalive_ms)");
 ABSL_FLAG(bool, check, false,
           "exit 1 unless every stream opened, every reading subscriber received poses, and the "
           "latencies and server figures are sane (smoke test)");
@@ -277,6 +292,119 @@ void StopChild(pid_t pid) {
   waitpid(pid, nullptr, 0);
 }
 
+// The --stalled_frozen child: this binary again, with --frozen_child, holding
+// the stalled streams. Returns its pid once it reports its streams open (it
+// then stops itself), or 0 after writing why to stderr.
+pid_t SpawnFrozenStalled(const std::string& target, int n_stalled, double max_rate_hz,
+                         bool include_sources) {
+  int fds[2];
+  if (pipe(fds) != 0) {
+    std::perror("tether_loadgen: pipe");
+    return 0;
+  }
+  std::vector<std::string> args = {"/proc/self/exe",
+                                   "--frozen_child",
+                                   "--target=" + target,
+                                   "--subscribers=0",
+                                   "--stalled=" + std::to_string(n_stalled),
+                                   "--max_rate_hz=" + std::to_string(max_rate_hz),
+                                   std::string("--include_sources=") +
+                                       (include_sources ? "true" : "false")};
+  const pid_t pid = fork();
+  if (pid == 0) {
+    prctl(PR_SET_PDEATHSIG, SIGKILL);
+    dup2(fds[1], STDOUT_FILENO);
+    close(fds[0]);
+    close(fds[1]);
+    std::vector<char*> argv;
+    for (std::string& a : args) argv.push_back(a.data());
+    argv.push_back(nullptr);
+    execv(argv[0], argv.data());
+    std::perror("tether_loadgen: exec");
+    _exit(127);
+  }
+  close(fds[1]);
+  // "ready\n" within 60 s (1000 connections take a while on two cores).
+  std::string line;
+  const int64_t deadline = MonoNs() + 60'000'000'000LL;
+  fcntl(fds[0], F_SETFL, O_NONBLOCK);
+  while (line.find('\n') == std::string::npos && MonoNs() < deadline) {
+    char buf[64];
+    const ssize_t n = read(fds[0], buf, sizeof(buf));
+    if (n > 0) {
+      line.append(buf, static_cast<size_t>(n));
+    } else if (n == 0) {
+      break;  // the child exited
+    } else {
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+  }
+  close(fds[0]);
+  if (line.rfind("ready", 0) != 0) {
+    std::fprintf(stderr, "tether_loadgen: the frozen stalled process did not get ready%s\n",
+                 line.empty() ? "" : (": " + line).c_str());
+    kill(pid, SIGKILL);
+    waitpid(pid, nullptr, 0);
+    return 0;
+  }
+  // Wait until it has stopped itself.
+  for (int i = 0; i < 500; ++i) {
+    int st = 0;
+    if (waitpid(pid, &st, WUNTRACED | WNOHANG) == pid && WIFSTOPPED(st)) return pid;
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  std::fprintf(stderr, "tether_loadgen: the frozen stalled process did not stop\n");
+  kill(pid, SIGKILL);
+  waitpid(pid, nullptr, 0);
+  return 0;
+}
+
+// The TCP connections of process `pid`: how many are established, and how
+// many the peer has closed (CLOSE_WAIT: the server sent its FIN; a stopped
+// process's kernel still takes it). From /proc/PID/fd and /proc/net/tcp{,6}.
+struct SocketStates {
+  int established = 0;
+  int closed_by_peer = 0;
+};
+SocketStates CountSocketStates(pid_t pid) {
+  std::vector<std::string> inodes;
+  const std::string fd_dir = "/proc/" + std::to_string(pid) + "/fd";
+  if (DIR* d = opendir(fd_dir.c_str())) {
+    while (dirent* e = readdir(d)) {
+      char target[128];
+      const std::string path = fd_dir + "/" + e->d_name;
+      const ssize_t n = readlink(path.c_str(), target, sizeof(target) - 1);
+      if (n <= 0) continue;
+      target[n] = 0;
+      if (std::strncmp(target, "socket:[", 8) == 0) {
+        inodes.emplace_back(target + 8, static_cast<size_t>(n) - 9);
+      }
+    }
+    closedir(d);
+  }
+  SocketStates states;
+  for (const char* table : {"/proc/net/tcp", "/proc/net/tcp6"}) {
+    std::ifstream in(table);
+    std::string line;
+    std::getline(in, line);  // header
+    while (std::getline(in, line)) {
+      std::istringstream fields(line);
+      std::string sl, local, remote, st, queues, timer, retr, uid, timeout, inode;
+      fields >> sl >> local >> remote >> st >> queues >> timer >> retr >> uid >> timeout >> inode;
+      if (std::find(inodes.begin(), inodes.end(), inode) == inodes.end()) continue;
+      if (st == "01") ++states.established;
+      if (st == "08") ++states.closed_by_peer;
+    }
+  }
+  return states;
+}
+
+void KillFrozen(pid_t pid) {
+  if (pid <= 0) return;
+  kill(pid, SIGKILL);
+  waitpid(pid, nullptr, 0);
+}
+
 // ---------------------------------------------------------------- stats
 
 struct Percentiles {
@@ -315,11 +443,15 @@ int main(int argc, char** argv) {
       "[--stalled M] [--duration_s S] [--max_rate_hz HZ] [--json FILE]");
   absl::ParseCommandLine(argc, argv);
   const int n_active = absl::GetFlag(FLAGS_subscribers);
-  const int n_stalled = absl::GetFlag(FLAGS_stalled);
+  const bool frozen_child = absl::GetFlag(FLAGS_frozen_child);
+  const bool stalled_frozen = absl::GetFlag(FLAGS_stalled_frozen) && !frozen_child;
+  // With --stalled_frozen this process holds none of the stalled streams.
+  const int n_stalled_total = absl::GetFlag(FLAGS_stalled);
+  const int n_stalled = stalled_frozen ? 0 : n_stalled_total;
   const double duration_s = absl::GetFlag(FLAGS_duration_s);
   const double warmup_s = absl::GetFlag(FLAGS_warmup_s);
-  if (n_active < 0 || n_stalled < 0 || n_active + n_stalled == 0 || !(duration_s > 0) ||
-      warmup_s < 0) {
+  if (n_active < 0 || n_stalled_total < 0 || n_active + n_stalled_total == 0 ||
+      !(duration_s > 0) || warmup_s < 0) {
     std::fprintf(stderr, "tether_loadgen: need subscribers + stalled >= 1, duration_s > 0\n");
     return 1;
   }
@@ -343,8 +475,10 @@ int main(int argc, char** argv) {
     child = Spawn(bin, target, absl::GetFlag(FLAGS_spawn_config));
     if (server_pid == 0) server_pid = child;
   }
+  pid_t frozen = 0;
   auto fail = [&](const std::string& msg) {
     std::fprintf(stderr, "tether_loadgen: %s\n", msg.c_str());
+    KillFrozen(frozen);
     StopChild(child);
     return 1;
   };
@@ -373,6 +507,11 @@ int main(int argc, char** argv) {
     const size_t colon = target.rfind(':');
     if (colon != std::string::npos) server_pid = FindPidByPort(std::atoi(target.c_str() + colon + 1));
   }
+  if (stalled_frozen && n_stalled_total > 0) {
+    frozen = SpawnFrozenStalled(target, n_stalled_total, absl::GetFlag(FLAGS_max_rate_hz),
+                                absl::GetFlag(FLAGS_include_sources));
+    if (frozen == 0) return fail("cannot start the frozen stalled subscribers");
+  }
 
   std::mutex mu;
   std::condition_variable cv;
@@ -400,6 +539,15 @@ int main(int argc, char** argv) {
     subs.back()->Start(stub, req);
   }
   const double open_ms = (WallNs() - t_open) / 1e6;
+  if (frozen_child) {
+    // Let the server accept every stream and start writing, then freeze.
+    std::this_thread::sleep_for(std::chrono::seconds(1));
+    std::printf("ready %d\n", n_stalled);
+    std::fflush(stdout);
+    raise(SIGSTOP);
+    // Continued (SIGCONT) instead of killed: end quietly.
+    _exit(0);
+  }
 
   // Sample the server (and ourselves) once a second through the window.
   auto sleep_until_wall = [](int64_t wall_ns) {
@@ -419,6 +567,9 @@ int main(int argc, char** argv) {
   if (server_pid > 0) server_samples.push_back(SampleProc(server_pid));
   self_samples.push_back(SampleProc(self_pid));
 
+  SocketStates frozen_states;
+  if (frozen > 0) frozen_states = CountSocketStates(frozen);
+
   // End every stream and wait for OnDone (bounded).
   int streams_failed_early = 0;
   std::string first_error;
@@ -433,6 +584,7 @@ int main(int argc, char** argv) {
     if (done != static_cast<int>(subs.size())) {
       std::fprintf(stderr, "tether_loadgen: %d streams did not end after cancel\n",
                    static_cast<int>(subs.size()) - done);
+      KillFrozen(frozen);
       StopChild(child);
       std::fflush(stdout);
       _exit(1);
@@ -499,9 +651,10 @@ int main(int argc, char** argv) {
   }
 
   // Human table.
-  std::printf("tether_loadgen: %s, %d reading + %d stalled subscribers on %d + %d connections, "
+  std::printf("tether_loadgen: %s, %d reading + %d stalled%s subscribers on %d + %d connections, "
               "max_rate_hz %g, window %.1f s after %.1f s warm-up (streams opened in %.0f ms)\n",
-              target.c_str(), n_active, n_stalled, n_reader_channels, n_stalled,
+              target.c_str(), n_active, n_stalled_total, stalled_frozen ? " (frozen process)" : "",
+              n_reader_channels, n_stalled_total,
               absl::GetFlag(FLAGS_max_rate_hz), duration_s, warmup_s, open_ms);
   std::printf("  %-44s %s\n", "streams failed (not CANCELLED at the end)",
               failed == 0 ? "0" : (std::to_string(failed) + " (first: " + first_error + ")").c_str());
@@ -515,6 +668,11 @@ int main(int argc, char** argv) {
               "readers' poses in the window", received, gaps, with_gaps, reordered, silent);
   if (n_stalled > 0) {
     std::printf("  %-44s %" PRIu64 "\n", "stalled subscribers' poses (expect 0)", stalled_received);
+  }
+  if (frozen > 0) {
+    std::printf("  %-44s %d closed by the server, %d still open\n",
+                "frozen connections at the end of the window", frozen_states.closed_by_peer,
+                frozen_states.established);
   }
   std::printf("  %-44s p50 %.3f  p99 %.3f  max %.3f  (n %zu)\n",
               "latency measurement_time -> receipt [ms]", pm.p50, pm.p99, pm.max, pm.n);
@@ -537,8 +695,11 @@ int main(int argc, char** argv) {
   if (const std::string json_path = absl::GetFlag(FLAGS_json); !json_path.empty()) {
     std::ostringstream j;
     j << "{\n  \"target\": \"" << target << "\",\n"
-      << "  \"subscribers\": " << n_active << ",\n  \"stalled\": " << n_stalled << ",\n"
-      << "  \"connections\": " << n_reader_channels + n_stalled << ",\n"
+      << "  \"subscribers\": " << n_active << ",\n  \"stalled\": " << n_stalled_total << ",\n"
+      << "  \"stalled_frozen\": " << (stalled_frozen ? "true" : "false") << ",\n"
+      << "  \"frozen_connections_closed\": " << frozen_states.closed_by_peer << ",\n"
+      << "  \"frozen_connections_open\": " << frozen_states.established << ",\n"
+      << "  \"connections\": " << n_reader_channels + n_stalled_total << ",\n"
       << "  \"max_rate_hz\": " << Num(absl::GetFlag(FLAGS_max_rate_hz)) << ",\n"
       << "  \"duration_s\": " << Num(duration_s) << ",\n  \"warmup_s\": " << Num(warmup_s) << ",\n"
       << "  \"streams_failed\": " << failed << ",\n"
@@ -548,7 +709,8 @@ int main(int argc, char** argv) {
       << "  \"poses\": " << received << ",\n  \"gaps\": " << gaps << ",\n"
       << "  \"readers_with_gaps\": " << with_gaps << ",\n  \"reordered\": " << reordered << ",\n"
       << "  \"readers_without_poses\": " << silent << ",\n"
-      << "  \"stalled_poses\": " << stalled_received << ",\n"
+      << "  \"stalled_poses\": " << (stalled_frozen ? "null" : std::to_string(stalled_received))
+      << ",\n"
       << "  \"latency_measurement_ms\": {\"p50\": " << Num(pm.p50) << ", \"p99\": " << Num(pm.p99)
       << ", \"max\": " << Num(pm.max) << ", \"n\": " << pm.n << "},\n"
       << "  \"latency_publish_ms\": {\"p50\": " << Num(pp.p50) << ", \"p99\": " << Num(pp.p99)
@@ -590,9 +752,16 @@ int main(int argc, char** argv) {
     if (srv0 == nullptr || !(srv0->rss_mb > 0) || !(srv_mean >= 0)) {
       problems.push_back("no server CPU/RSS figures");
     }
+    if (absl::GetFlag(FLAGS_check_frozen_closed) &&
+        (frozen == 0 || frozen_states.established > 0 || frozen_states.closed_by_peer == 0)) {
+      problems.push_back(std::to_string(frozen_states.established) +
+                         " frozen connections still open (closed: " +
+                         std::to_string(frozen_states.closed_by_peer) + ")");
+    }
     for (const std::string& p : problems) std::fprintf(stderr, "tether_loadgen: check: %s\n", p.c_str());
     if (!problems.empty()) rc = 1;
   }
+  KillFrozen(frozen);
   StopChild(child);
   return rc;
 }
