@@ -200,45 +200,71 @@ ProcSample SampleProc(int pid) {
   return s;
 }
 
-// The pid of the process with a listening TCP socket on `port`, or 0.
-int FindPidByPort(int port) {
-  std::vector<std::string> inodes;
+// One row of /proc/net/tcp or /proc/net/tcp6: the local address (hex
+// "ADDR:PORT"), the state (hex, "01" established, "08" CLOSE_WAIT, "0A"
+// listening) and the socket's inode.
+struct TcpRow {
+  std::string local, state, inode;
+};
+std::vector<TcpRow> ReadTcpTables() {
+  std::vector<TcpRow> rows;
   for (const char* table : {"/proc/net/tcp", "/proc/net/tcp6"}) {
     std::ifstream in(table);
     std::string line;
     std::getline(in, line);  // header
     while (std::getline(in, line)) {
-      std::istringstream ls(line);
-      std::string sl, local, remote, st, q, tr, retr, uid, timeout, inode;
-      ls >> sl >> local >> remote >> st >> q >> tr >> retr >> uid >> timeout >> inode;
-      const size_t colon = local.rfind(':');
-      if (colon == std::string::npos || st != "0A") continue;
-      if (std::stoi(local.substr(colon + 1), nullptr, 16) == port) inodes.push_back(inode);
+      std::istringstream fields(line);
+      std::string sl, remote, queues, timer, retr, uid, timeout;
+      TcpRow row;
+      fields >> sl >> row.local >> remote >> row.state >> queues >> timer >> retr >> uid >>
+          timeout >> row.inode;
+      rows.push_back(std::move(row));
     }
   }
-  if (inodes.empty()) return 0;
+  return rows;
+}
+
+// The inodes of the sockets process `pid` has open ("socket:[INODE]" links
+// in /proc/PID/fd).
+std::vector<std::string> SocketInodes(int pid) {
+  std::vector<std::string> inodes;
+  const std::string fd_dir = "/proc/" + std::to_string(pid) + "/fd";
+  DIR* d = opendir(fd_dir.c_str());
+  if (d == nullptr) return inodes;
+  while (dirent* e = readdir(d)) {
+    char target[128];
+    const std::string path = fd_dir + "/" + e->d_name;
+    const ssize_t n = readlink(path.c_str(), target, sizeof(target) - 1);
+    if (n <= 0) continue;
+    target[n] = 0;
+    if (std::strncmp(target, "socket:[", 8) == 0) {
+      inodes.emplace_back(target + 8, static_cast<size_t>(n) - 9);
+    }
+  }
+  closedir(d);
+  return inodes;
+}
+
+// The pid of the process with a listening TCP socket on `port`, or 0.
+int FindPidByPort(int port) {
+  std::vector<std::string> listening;
+  for (const TcpRow& row : ReadTcpTables()) {
+    const size_t colon = row.local.rfind(':');
+    if (colon == std::string::npos || row.state != "0A") continue;
+    if (std::stoi(row.local.substr(colon + 1), nullptr, 16) == port) listening.push_back(row.inode);
+  }
+  if (listening.empty()) return 0;
   DIR* proc = opendir("/proc");
   if (proc == nullptr) return 0;
   int found = 0;
-  while (dirent* e = readdir(proc)) {
+  while (found == 0) {
+    dirent* e = readdir(proc);
+    if (e == nullptr) break;
     const int pid = std::atoi(e->d_name);
     if (pid <= 0) continue;
-    const std::string fd_dir = "/proc/" + std::string(e->d_name) + "/fd";
-    DIR* fds = opendir(fd_dir.c_str());
-    if (fds == nullptr) continue;
-    while (dirent* fe = readdir(fds)) {
-      char buf[64];
-      const std::string p = fd_dir + "/" + fe->d_name;
-      const ssize_t n = readlink(p.c_str(), buf, sizeof(buf) - 1);
-      if (n <= 0) continue;
-      buf[n] = 0;
-      for (const std::string& ino : inodes) {
-        if (std::string(buf) == "socket:[" + ino + "]") found = pid;
-      }
-      if (found) break;
+    for (const std::string& inode : SocketInodes(pid)) {
+      if (std::find(listening.begin(), listening.end(), inode) != listening.end()) found = pid;
     }
-    closedir(fds);
-    if (found) break;
   }
   closedir(proc);
   return found;
@@ -367,34 +393,12 @@ struct SocketStates {
   int closed_by_peer = 0;
 };
 SocketStates CountSocketStates(pid_t pid) {
-  std::vector<std::string> inodes;
-  const std::string fd_dir = "/proc/" + std::to_string(pid) + "/fd";
-  if (DIR* d = opendir(fd_dir.c_str())) {
-    while (dirent* e = readdir(d)) {
-      char target[128];
-      const std::string path = fd_dir + "/" + e->d_name;
-      const ssize_t n = readlink(path.c_str(), target, sizeof(target) - 1);
-      if (n <= 0) continue;
-      target[n] = 0;
-      if (std::strncmp(target, "socket:[", 8) == 0) {
-        inodes.emplace_back(target + 8, static_cast<size_t>(n) - 9);
-      }
-    }
-    closedir(d);
-  }
+  const std::vector<std::string> inodes = SocketInodes(static_cast<int>(pid));
   SocketStates states;
-  for (const char* table : {"/proc/net/tcp", "/proc/net/tcp6"}) {
-    std::ifstream in(table);
-    std::string line;
-    std::getline(in, line);  // header
-    while (std::getline(in, line)) {
-      std::istringstream fields(line);
-      std::string sl, local, remote, st, queues, timer, retr, uid, timeout, inode;
-      fields >> sl >> local >> remote >> st >> queues >> timer >> retr >> uid >> timeout >> inode;
-      if (std::find(inodes.begin(), inodes.end(), inode) == inodes.end()) continue;
-      if (st == "01") ++states.established;
-      if (st == "08") ++states.closed_by_peer;
-    }
+  for (const TcpRow& row : ReadTcpTables()) {
+    if (std::find(inodes.begin(), inodes.end(), row.inode) == inodes.end()) continue;
+    if (row.state == "01") ++states.established;
+    if (row.state == "08") ++states.closed_by_peer;
   }
   return states;
 }
