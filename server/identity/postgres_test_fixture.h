@@ -15,6 +15,7 @@
 #include "absl/strings/str_cat.h"
 #include "gtest/gtest.h"
 #include "server/identity/operator_store.h"
+#include "server/identity/operator_store_test_util.h"
 #include "server/identity/postgres_test_server.h"
 
 namespace tether::identity {
@@ -76,25 +77,5 @@ class PostgresTest : public ::testing::Test {
  private:
   std::string dir_;
 };
-
-inline OperatorRecord Op(const std::string& id, const std::string& name = "Someone",
-                         std::vector<std::vector<float>> faces = {},
-                         std::vector<std::vector<float>> bodies = {},
-                         std::vector<std::string> images = {}) {
-  OperatorRecord r;
-  r.id = id;
-  r.display_name = name;
-  r.create_time = absl::UnixEpoch();
-  r.face_templates = std::move(faces);
-  r.body_templates = std::move(bodies);
-  r.images = std::move(images);
-  return r;
-}
-
-inline std::vector<std::string> Ids(const std::vector<OperatorRecord>& records) {
-  std::vector<std::string> ids;
-  for (const auto& r : records) ids.push_back(r.id);
-  return ids;
-}
 
 }  // namespace tether::identity

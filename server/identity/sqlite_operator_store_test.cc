@@ -26,6 +26,7 @@
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "server/identity/operator_store.h"
+#include "server/identity/operator_store_contract_test.h"
 
 namespace tether::identity {
 
@@ -52,25 +53,6 @@ namespace {
 
 using ::testing::ElementsAre;
 using ::testing::HasSubstr;
-
-OperatorRecord Op(const std::string& id, const std::string& name = "Someone",
-                  std::vector<std::vector<float>> faces = {},
-                  std::vector<std::vector<float>> bodies = {}, std::vector<std::string> images = {}) {
-  OperatorRecord r;
-  r.id = id;
-  r.display_name = name;
-  r.create_time = absl::UnixEpoch();
-  r.face_templates = std::move(faces);
-  r.body_templates = std::move(bodies);
-  r.images = std::move(images);
-  return r;
-}
-
-std::vector<std::string> Ids(const std::vector<OperatorRecord>& records) {
-  std::vector<std::string> ids;
-  for (const auto& r : records) ids.push_back(r.id);
-  return ids;
-}
 
 std::string ReadAll(const std::string& path) {
   std::ifstream in(path, std::ios::binary);
@@ -147,19 +129,19 @@ class TempDirTest : public ::testing::Test {
 };
 
 // ---------------------------------------------------------------------------
-// The contract every OperatorStoreInterface keeps, run against each one.
+// The OperatorStoreInterface contract (operator_store_contract_test.h).
 
-struct InMemoryFactory {
+struct InMemoryEnv : TempDirTest {
   static constexpr const char* kName = "InMemory";
-  static std::unique_ptr<OperatorStoreInterface> Make(const std::string& dir) {
+  std::unique_ptr<OperatorStoreInterface> MakeStore() {
     return std::make_unique<InMemoryOperatorStore>();
   }
 };
 
-struct SqliteFactory {
+struct SqliteEnv : TempDirTest {
   static constexpr const char* kName = "Sqlite";
-  static std::unique_ptr<OperatorStoreInterface> Make(const std::string& dir) {
-    auto store = SqliteOperatorStore::Open(dir + "/operators.db");
+  std::unique_ptr<OperatorStoreInterface> MakeStore() {
+    auto store = SqliteOperatorStore::Open(Path("operators.db"));
     if (!store.ok()) {
       ADD_FAILURE() << store.status();
       return nullptr;
@@ -168,163 +150,9 @@ struct SqliteFactory {
   }
 };
 
-class FactoryNames {
- public:
-  template <typename T>
-  static std::string GetName(int) {
-    return T::kName;
-  }
-};
-
-template <typename Factory>
-class OperatorStoreContractTest : public TempDirTest {
- protected:
-  void SetUp() override {
-    TempDirTest::SetUp();
-    store_ = Factory::Make(dir());
-    ASSERT_NE(store_, nullptr);
-  }
-  void TearDown() override {
-    store_.reset();
-    TempDirTest::TearDown();
-  }
-  std::unique_ptr<OperatorStoreInterface> store_;
-};
-
-using StoreFactories = ::testing::Types<InMemoryFactory, SqliteFactory>;
-TYPED_TEST_SUITE(OperatorStoreContractTest, StoreFactories, FactoryNames);
-
-TYPED_TEST(OperatorStoreContractTest, CreateGetListDelete) {
-  OperatorStoreInterface& store = *this->store_;
-  ASSERT_TRUE(store.Create(Op("carol", "Carol")).ok());
-  ASSERT_TRUE(store.Create(Op("alice", "Alice")).ok());
-  ASSERT_TRUE(store.Create(Op("bob", "Bob")).ok());
-  EXPECT_EQ(store.Create(Op("bob", "Bob 2")).code(), absl::StatusCode::kAlreadyExists);
-  EXPECT_EQ(store.Get("bob")->display_name, "Bob");
-  EXPECT_THAT(Ids(store.List("", 2)), ElementsAre("alice", "bob"));
-  EXPECT_THAT(Ids(store.List("bob", 2)), ElementsAre("carol"));
-  ASSERT_TRUE(store.Delete("bob").ok());
-  EXPECT_EQ(store.Get("bob").status().code(), absl::StatusCode::kNotFound);
-  EXPECT_EQ(store.Delete("bob").code(), absl::StatusCode::kNotFound);
-  EXPECT_THAT(Ids(store.List("", 10)), ElementsAre("alice", "carol"));
-}
-
-TYPED_TEST(OperatorStoreContractTest, ListPagesInIdOrder) {
-  OperatorStoreInterface& store = *this->store_;
-  std::vector<std::string> ids = {"b", "a-2", "a", "a0", "z9", "m-m", "a-10", "ab", "c", "y"};
-  std::shuffle(ids.begin(), ids.end(), std::mt19937(7));
-  for (const auto& id : ids) ASSERT_TRUE(store.Create(Op(id)).ok()) << id;
-  std::sort(ids.begin(), ids.end());
-
-  std::vector<std::string> paged;
-  std::string after;
-  for (int pages = 0; pages < 10; ++pages) {
-    std::vector<OperatorRecord> page = store.List(after, 3);
-    EXPECT_LE(page.size(), 3u);
-    if (page.empty()) break;
-    for (const auto& r : page) paged.push_back(r.id);
-    after = page.back().id;
-  }
-  EXPECT_EQ(paged, ids);
-  EXPECT_TRUE(store.List("", 0).empty());
-  EXPECT_TRUE(store.List("z9", 5).empty());
-  // Strictly after, also for an `after` that is not an id.
-  EXPECT_THAT(Ids(store.List("a0", 2)), ElementsAre("ab", "b"));
-  EXPECT_THAT(Ids(store.List("a1", 2)), ElementsAre("ab", "b"));
-}
-
-TYPED_TEST(OperatorStoreContractTest, DuplicateCreateKeepsTheFirst) {
-  OperatorStoreInterface& store = *this->store_;
-  ASSERT_TRUE(store.Create(Op("dana", "Dana", {{1, 0}})).ok());
-  absl::Status s = store.Create(Op("dana", "Impostor", {{0, 1}, {0, 1}}, {{1}}, {"img"}));
-  EXPECT_EQ(s.code(), absl::StatusCode::kAlreadyExists);
-  EXPECT_THAT(s.message(), HasSubstr("dana"));
-  auto got = store.Get("dana");
-  ASSERT_TRUE(got.ok()) << got.status();
-  EXPECT_EQ(got->display_name, "Dana");
-  EXPECT_THAT(got->face_templates, ElementsAre(std::vector<float>{1, 0}));
-  EXPECT_TRUE(got->body_templates.empty());
-  EXPECT_TRUE(got->images.empty());
-}
-
-TYPED_TEST(OperatorStoreContractTest, MissingOperatorIsNotFound) {
-  OperatorStoreInterface& store = *this->store_;
-  EXPECT_EQ(store.Get("nobody").status().code(), absl::StatusCode::kNotFound);
-  EXPECT_THAT(store.Get("nobody").status().message(), HasSubstr("nobody"));
-  EXPECT_EQ(store.Delete("nobody").code(), absl::StatusCode::kNotFound);
-  EXPECT_EQ(store.AddTemplates("nobody", {{1}}, {{2}}, {"x"}).code(),
-            absl::StatusCode::kNotFound);
-  EXPECT_EQ(store.Get("nobody").status().code(), absl::StatusCode::kNotFound);
-  EXPECT_TRUE(store.List("", 10).empty());
-}
-
-TYPED_TEST(OperatorStoreContractTest, CreateKeepsEverythingExactly) {
-  OperatorStoreInterface& store = *this->store_;
-  OperatorRecord r = Op("erin", "Erin \"E\" O'Neil", {{0.6f, -0.8f}, {}}, {{1e-30f, 3.5f, -0.0f}},
-                        {std::string("\x00\xff\xd8 jpeg", 8), ""});
-  r.create_time = absl::FromUnixNanos(1700000000123456789);
-  ASSERT_TRUE(store.Create(r).ok());
-  ASSERT_TRUE(store.Get("erin").ok());
-  ASSERT_EQ(store.List("", 1).size(), 1u);
-  for (const OperatorRecord& got : {*store.Get("erin"), store.List("", 1).at(0)}) {
-    EXPECT_EQ(got.id, r.id);
-    EXPECT_EQ(got.display_name, r.display_name);
-    EXPECT_EQ(got.create_time, r.create_time);
-    EXPECT_EQ(got.face_templates, r.face_templates);
-    EXPECT_EQ(got.body_templates, r.body_templates);
-    EXPECT_EQ(got.images, r.images);
-  }
-}
-
-TYPED_TEST(OperatorStoreContractTest, AddTemplatesAppendsInOrder) {
-  OperatorStoreInterface& store = *this->store_;
-  ASSERT_TRUE(store.Create(Op("fay", "Fay", {{1}})).ok());
-  ASSERT_TRUE(store.AddTemplates("fay", {{2}, {3}}, {{10}}, {"i0"}).ok());
-  ASSERT_TRUE(store.AddTemplates("fay", {}, {}, {}).ok());
-  ASSERT_TRUE(store.AddTemplates("fay", {{4}}, {{11}, {12}}, {"i1", "i2"}).ok());
-  auto got = store.Get("fay");
-  ASSERT_TRUE(got.ok()) << got.status();
-  using V = std::vector<float>;
-  EXPECT_THAT(got->face_templates, ElementsAre(V{1}, V{2}, V{3}, V{4}));
-  EXPECT_THAT(got->body_templates, ElementsAre(V{10}, V{11}, V{12}));
-  EXPECT_THAT(got->images, ElementsAre("i0", "i1", "i2"));
-}
-
-TYPED_TEST(OperatorStoreContractTest, DeleteForgetsTemplates) {
-  OperatorStoreInterface& store = *this->store_;
-  ASSERT_TRUE(store.Create(Op("gus", "Gus", {{1}}, {{2}}, {"photo"})).ok());
-  ASSERT_TRUE(store.AddTemplates("gus", {{3}}, {}, {"photo2"}).ok());
-  ASSERT_TRUE(store.Delete("gus").ok());
-  ASSERT_TRUE(store.Create(Op("gus", "Gus again")).ok());
-  auto got = store.Get("gus");
-  ASSERT_TRUE(got.ok()) << got.status();
-  EXPECT_EQ(got->display_name, "Gus again");
-  EXPECT_TRUE(got->face_templates.empty());
-  EXPECT_TRUE(got->body_templates.empty());
-  EXPECT_TRUE(got->images.empty());
-}
-
-TYPED_TEST(OperatorStoreContractTest, ConcurrentUseIsSafe) {
-  OperatorStoreInterface& store = *this->store_;
-  constexpr int kThreads = 4;
-  constexpr int kEach = 8;
-  std::vector<std::thread> threads;
-  for (int t = 0; t < kThreads; ++t) {
-    threads.emplace_back([&store, t] {
-      for (int i = 0; i < kEach; ++i) {
-        const std::string id = absl::StrCat("t", t, "-", i);
-        EXPECT_TRUE(store.Create(Op(id)).ok());
-        EXPECT_TRUE(store.AddTemplates(id, {{float(t), float(i)}}, {}, {}).ok());
-        EXPECT_TRUE(store.Get(id).ok());
-        store.List("", 5);
-      }
-    });
-  }
-  for (auto& th : threads) th.join();
-  std::vector<OperatorRecord> all = store.List("", 1000);
-  ASSERT_EQ(all.size(), size_t{kThreads * kEach});
-  for (const auto& r : all) EXPECT_EQ(r.face_templates.size(), 1u) << r.id;
-}
+using LocalStoreEnvs = ::testing::Types<InMemoryEnv, SqliteEnv>;
+INSTANTIATE_TYPED_TEST_SUITE_P(Local, OperatorStoreContractTest, LocalStoreEnvs,
+                               ContractEnvNames);
 
 // ---------------------------------------------------------------------------
 // SQLite specifics.
