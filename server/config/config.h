@@ -162,7 +162,7 @@ struct TrackingConfig {
   bool imm_reweigh_on_uwb_alone = true;
   // Measurements whose Mahalanobis distance to the prediction exceeds the
   // chi-square quantile at this probability are rejected (and counted).
-  double gate_probability = 0.999;
+  double gate_probability = 0.99999;
   // Late measurements (camera frames arrive ~100 ms after capture) are fused at
   // their capture time by re-running this much history.
   absl::Duration history = absl::Seconds(1);
