@@ -112,8 +112,9 @@ bool IsObstructed(const ObstructionRule& rule, const RangeDiagnostics& diag) {
 //                                   + exp(-2 sigma_theta^2) / 2)
 // (E[cos k delta] = exp(-k^2 sigma_theta^2 / 2)), 3 sigma_t^4 / (4 r^2) for
 // small sigma_theta; its cross moment with the tangential part is zero by
-// symmetry. Added along u_r. Without it the 95 % ellipse of a fix 4 m away
-// with a 1 m tangential sigma is 5 cm wide, and the tag sits 12 cm off it.
+// symmetry. Added along u_r. For a fix 4 m away with a 1 m tangential sigma
+// the bend alone puts the tag 12 cm inside the fix on average (r (1 -
+// exp(-sigma_theta^2 / 2))), against a first-order radial sigma of a few cm.
 void AddRangeCircleCurvature(const Eigen::Vector2d& m, Gaussian2* fix) {
   const Eigen::Vector2d d = fix->mean - m;
   const double r = d.norm();
