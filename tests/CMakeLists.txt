@@ -54,7 +54,9 @@ add_custom_target(integration_test_stubs ALL DEPENDS ${testing_outputs})
 # makes `ctest` alone bring them up to date too.
 add_test(NAME integration_stubs
   COMMAND ${CMAKE_COMMAND} --build ${CMAKE_BINARY_DIR} --target python_stubs integration_test_stubs)
-set_tests_properties(integration_stubs PROPERTIES FIXTURES_SETUP tether_python_stubs
+# RESOURCE_LOCK: two ninja runs in one build tree race on .ninja_log.
+set_tests_properties(integration_stubs PROPERTIES RESOURCE_LOCK tether_build_tree
+  FIXTURES_SETUP tether_python_stubs
   LABELS integration)
 
 set(integration_env

@@ -57,7 +57,9 @@ add_custom_target(typescript_client ALL DEPENDS ${ts_stamp})
 # `ctest` alone brings the compiled client up to date first.
 add_test(NAME typescript_client_build
   COMMAND ${CMAKE_COMMAND} --build ${CMAKE_BINARY_DIR} --target typescript_client)
+# RESOURCE_LOCK: two ninja runs in one build tree race on .ninja_log.
 set_tests_properties(typescript_client_build PROPERTIES
+  RESOURCE_LOCK tether_build_tree
   FIXTURES_SETUP tether_typescript_client
   LABELS clients)
 
