@@ -160,6 +160,20 @@ struct TrackingConfig {
   // baseline sees only radial motion, so a tangential turn would look like
   // steady walking and the manoeuvring mode's weight would wrongly collapse.
   bool imm_reweigh_on_uwb_alone = true;
+  // The range update to second order (cv_filter.h, RangeOrder::kSecond): the
+  // range's bend across the line of sight in the predicted measurement and its
+  // covariance. false = the first-order EKF.
+  bool range_update_second_order = true;
+  // Two ranges cannot tell a point from its mirror across the anchors' line.
+  // Outside the camera's view, when more than mirror_split_probability of the
+  // track's position lies beyond that line, the track carries its mirror
+  // image as a second filter; the ranges' likelihoods weigh the two, the
+  // likelier is published, and the other is dropped below
+  // mirror_drop_probability, when both are on one side, or when the camera
+  // sees the track.
+  bool mirror_hypothesis = true;
+  double mirror_split_probability = 0.02;
+  double mirror_drop_probability = 0.01;
   // Measurements whose Mahalanobis distance to the prediction exceeds the
   // chi-square quantile at this probability are rejected (and counted).
   double gate_probability = 0.99999;

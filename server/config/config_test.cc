@@ -103,6 +103,31 @@ TEST(ConfigTest, BodyExtentAndImmReweighing) {
   EXPECT_FALSE(ParseConfig("camera: {person_sigma_tangential_m: -1}\n").ok());
 }
 
+TEST(ConfigTest, RangeUpdateOrderAndMirrorHypothesis) {
+  EXPECT_TRUE(DefaultConfig().tracking.range_update_second_order);
+  EXPECT_TRUE(DefaultConfig().tracking.mirror_hypothesis);
+  {
+    absl::StatusOr<TetherConfig> m = ParseConfig(
+        "tracking: {mirror_hypothesis: false, mirror_split_probability: 0.1, "
+        "mirror_drop_probability: 0.001}\n");
+    ASSERT_TRUE(m.ok()) << m.status();
+    EXPECT_FALSE(m->tracking.mirror_hypothesis);
+    EXPECT_EQ(m->tracking.mirror_split_probability, 0.1);
+    EXPECT_EQ(m->tracking.mirror_drop_probability, 0.001);
+    m = ParseConfig("tracking: {mirror_split_probability: 1.5}\n");
+    ASSERT_FALSE(m.ok());
+    EXPECT_NE(m.status().message().find("mirror_split_probability"), std::string::npos)
+        << m.status();
+  }
+  absl::StatusOr<TetherConfig> c = ParseConfig("tracking: {range_update_second_order: false}\n");
+  ASSERT_TRUE(c.ok()) << c.status();
+  EXPECT_FALSE(c->tracking.range_update_second_order);
+  c = ParseConfig("tracking: {range_update_second_order: 2}\n");
+  ASSERT_FALSE(c.ok());
+  EXPECT_NE(c.status().message().find("range_update_second_order"), std::string::npos)
+      << c.status();
+}
+
 TEST(ConfigTest, Keepalive) {
   absl::StatusOr<TetherConfig> c = ParseConfig("service: {heartbeat_ms: 500}\n");
   ASSERT_TRUE(c.ok()) << c.status();

@@ -693,6 +693,8 @@ absl::StatusOr<ScenarioResult> RunScenario(const config::TetherConfig& base,
     tr.late = counters.late;
     tr.too_late = counters.too_late;
     tr.operator_switches = counters.operator_switches;
+    tr.mirror_splits = counters.mirror_splits;
+    tr.mirror_swaps = counters.mirror_swaps;
   }
   result.targets = ScoreTargets(result);
   return result;
@@ -815,6 +817,8 @@ std::string ScenarioJson(const ScenarioResult& r) {
     w.Key("late").Int(static_cast<int64_t>(tr.late));
     w.Key("too_late").Int(static_cast<int64_t>(tr.too_late));
     w.Key("operator_switches").Int(static_cast<int64_t>(tr.operator_switches));
+    w.Key("mirror_splits").Int(static_cast<int64_t>(tr.mirror_splits));
+    w.Key("mirror_swaps").Int(static_cast<int64_t>(tr.mirror_swaps));
     w.EndObject();
   }
   w.EndObject();
@@ -1179,11 +1183,18 @@ RMSE per axis is `sqrt(mean(e_x^2))`, `sqrt(mean(e_y^2))`; the total is
   figure (one per scored output and estimator: state, truth, error,
   covariance, NEES) for a closer look.
 
-**Variants.** `ranges`: the tracker's UWB update is an EKF update on the two
-ranges (no mirror ambiguity, the nonlinearity handled by the filter);
-`closed_form`: the closed-form fix and its covariance enter as a position
-measurement (the mirror nearest the track's prediction). Both trackers see
-the same events.
+**Variants.** `ranges`: the tracker's UWB update is a second-order EKF
+update on the two ranges (the range's bend across the line of sight in its
+mean and covariance), with a mirror hypothesis beside the robot where two
+ranges cannot tell front from back (decisions/0011); `closed_form`: the
+closed-form fix and its covariance enter as a position measurement (the
+mirror nearest the track's prediction). Both trackers see the same events.
+
+**One seed is one draw.** A track that leaves on the mirror side, or a
+coverage at the edge of its band, moves with the seed. `tools/evaluation/seeds.py
+--seeds 12` runs this over seeds 1-12 and counts, per scenario, the seeds
+with the coverage in the band and those with a track on the mirror side
+(decisions/0011 has its figures).
 )md");
   return md;
 }

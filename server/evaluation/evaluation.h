@@ -255,6 +255,8 @@ struct TrackerResult {
   uint64_t late = 0;             // counters(): fused by re-running history
   uint64_t too_late = 0;
   uint64_t operator_switches = 0;  // the tracker's own count of operator-track changes
+  uint64_t mirror_splits = 0;      // counters(): mirror hypotheses taken on, and published
+  uint64_t mirror_swaps = 0;
 };
 
 // A target: pass (absent when it does not apply to the scenario).

@@ -9,6 +9,15 @@ tether_set_warnings(tether)
 add_test(NAME tether_uncertainty_cli COMMAND tether uncertainty --at 4,0 --at 6,-2)
 # Smoke run of the accuracy evaluation (docs/accuracy.md).
 add_test(NAME tether_evaluate_cli COMMAND tether evaluate --scenario straight_walk --duration 10)
+# The several-seed summary (tools/evaluation/seeds.py, decisions/0011) on two seeds.
+find_program(TETHER_PYTHON3 python3 PATHS /usr/bin NO_DEFAULT_PATH)
+if(TETHER_PYTHON3)
+  add_test(NAME tether_evaluate_seeds
+    COMMAND ${TETHER_PYTHON3} ${PROJECT_SOURCE_DIR}/tools/evaluation/seeds.py
+            --tether $<TARGET_FILE:tether> --seeds 2 --scenario behind)
+  set_tests_properties(tether_evaluate_seeds PROPERTIES
+    PASS_REGULAR_EXPRESSION "behind .*in band [0-2]/2, RMSE > 0.5 m: 0")
+endif()
 
 # `tetherd`: the service.
 add_executable(tetherd tetherd_main.cc)

@@ -85,10 +85,13 @@ absl::StatusOr<double> CvFilter::PositionNis(const Eigen::Vector2d& z,
 
 namespace {
 
-// Range innovation and Jacobian at the current position.
-absl::Status RangeModel(const Vector4& x, const std::vector<Eigen::Vector2d>& anchors,
-                        const Eigen::VectorXd& ranges, Eigen::VectorXd* innovation,
-                        Eigen::MatrixXd* H) {
+// Range innovation, Jacobian and (second order) the innovation covariance's
+// extra term at the current state.
+absl::Status RangeModel(const Vector4& x, const Matrix4& P,
+                        const std::vector<Eigen::Vector2d>& anchors,
+                        const Eigen::VectorXd& ranges, RangeOrder order,
+                        Eigen::VectorXd* innovation, Eigen::MatrixXd* H,
+                        Eigen::MatrixXd* R_extra) {
   const int n = static_cast<int>(anchors.size());
   if (n == 0 || ranges.size() != n) {
     return absl::InvalidArgumentError(
@@ -96,12 +99,26 @@ absl::Status RangeModel(const Vector4& x, const std::vector<Eigen::Vector2d>& an
   }
   innovation->resize(n);
   *H = Eigen::MatrixXd::Zero(n, 4);
+  *R_extra = Eigen::MatrixXd::Zero(n, n);
+  const Eigen::Matrix2d Ppp = P.topLeftCorner<2, 2>();
+  std::vector<Eigen::Matrix2d> GP(n);  // G_i P_pp
   for (int i = 0; i < n; ++i) {
     const Eigen::Vector2d d = x.head<2>() - anchors[i];
     const double r = d.norm();
     if (!(r > 1e-6)) return absl::InvalidArgumentError("prediction sits on an anchor");
-    (*innovation)(i) = ranges(i) - r;
-    H->block<1, 2>(i, 0) = d.transpose() / r;
+    const Eigen::Vector2d u = d / r;
+    double predicted = r;
+    if (order == RangeOrder::kSecond) {
+      GP[i] = (Eigen::Matrix2d::Identity() - u * u.transpose()) * Ppp / r;
+      predicted += 0.5 * GP[i].trace();
+    }
+    (*innovation)(i) = ranges(i) - predicted;
+    H->block<1, 2>(i, 0) = u.transpose();
+  }
+  if (order == RangeOrder::kSecond) {
+    for (int i = 0; i < n; ++i) {
+      for (int j = 0; j < n; ++j) (*R_extra)(i, j) = 0.5 * (GP[i] * GP[j]).trace();
+    }
   }
   return absl::OkStatus();
 }
@@ -110,12 +127,17 @@ absl::Status RangeModel(const Vector4& x, const std::vector<Eigen::Vector2d>& an
 
 absl::StatusOr<UpdateResult> CvFilter::UpdateRanges(const std::vector<Eigen::Vector2d>& anchors_O,
                                                     const Eigen::VectorXd& ranges,
-                                                    const Eigen::MatrixXd& R, double gate) {
+                                                    const Eigen::MatrixXd& R, double gate,
+                                                    RangeOrder order) {
+  if (R.rows() != ranges.size() || R.cols() != ranges.size()) {
+    return absl::InvalidArgumentError(absl::StrCat("ranges: covariance is ", R.rows(), "x",
+                                                   R.cols(), " for ", ranges.size(), " ranges"));
+  }
   Eigen::VectorXd nu;
-  Eigen::MatrixXd H;
-  absl::Status s = RangeModel(x_, anchors_O, ranges, &nu, &H);
+  Eigen::MatrixXd H, R_extra;
+  absl::Status s = RangeModel(x_, P_, anchors_O, ranges, order, &nu, &H, &R_extra);
   if (!s.ok()) return s;
-  return Update(nu, H, R, gate);
+  return Update(nu, H, R + R_extra, gate);
 }
 
 absl::StatusOr<UpdateResult> CvFilter::UpdateMeanRange(
@@ -140,12 +162,16 @@ absl::StatusOr<UpdateResult> CvFilter::UpdateMeanRange(
 
 absl::StatusOr<double> CvFilter::RangesNis(const std::vector<Eigen::Vector2d>& anchors_O,
                                            const Eigen::VectorXd& ranges,
-                                           const Eigen::MatrixXd& R) const {
+                                           const Eigen::MatrixXd& R, RangeOrder order) const {
+  if (R.rows() != ranges.size() || R.cols() != ranges.size()) {
+    return absl::InvalidArgumentError(absl::StrCat("ranges: covariance is ", R.rows(), "x",
+                                                   R.cols(), " for ", ranges.size(), " ranges"));
+  }
   Eigen::VectorXd nu;
-  Eigen::MatrixXd H;
-  absl::Status s = RangeModel(x_, anchors_O, ranges, &nu, &H);
+  Eigen::MatrixXd H, R_extra;
+  absl::Status s = RangeModel(x_, P_, anchors_O, ranges, order, &nu, &H, &R_extra);
   if (!s.ok()) return s;
-  const Eigen::MatrixXd S = H * P_ * H.transpose() + R;
+  const Eigen::MatrixXd S = H * P_ * H.transpose() + R + R_extra;
   Eigen::LLT<Eigen::MatrixXd> llt(S);
   if (llt.info() != Eigen::Success) {
     return absl::InvalidArgumentError("innovation covariance is not positive definite");

@@ -10,7 +10,14 @@
 //     covariance R: H = [I 0];
 //   - UWB ranges to anchors a_i (their positions in O at capture time):
 //     h_i(x) = |p - a_i|, linearised at the prediction (EKF),
-//     H_i = [(p - a_i)^T / |p - a_i|, 0, 0].
+//     H_i = [(p - a_i)^T / |p - a_i|, 0, 0];
+//     to second order (RangeOrder::kSecond, the Gaussian second-order filter)
+//     the range's bend across the line of sight enters too: with the Hessian
+//     G_i = (I - u_i u_i^T) / r_i of |p - a_i| at the prediction,
+//     E[h_i] = r_i + tr(G_i P_pp) / 2 and the innovation covariance gains
+//     tr(G_i P_pp G_j P_pp) / 2. It matters where the position is uncertain
+//     across the ray (UWB alone): there a first-order update reads the bend as
+//     a radial error and grows too confident.
 // Every update is in Joseph form, P = (I - K H) P (I - K H)^T + K R K^T, and
 // symmetrised, so P stays symmetric positive semi-definite.
 // Value type: thread-compatible.
@@ -22,6 +29,8 @@ namespace tether::tracking {
 
 using Vector4 = Eigen::Matrix<double, 4, 1>;
 using Matrix4 = Eigen::Matrix<double, 4, 4>;
+
+enum class RangeOrder { kFirst, kSecond };
 
 struct UpdateResult {
   double nis = 0.0;  // normalised innovation squared, chi-square with `dof` if consistent
@@ -52,7 +61,8 @@ class CvFilter {
   // spacing uncertainty). Error when the prediction sits on an anchor.
   absl::StatusOr<UpdateResult> UpdateRanges(const std::vector<Eigen::Vector2d>& anchors_O,
                                             const Eigen::VectorXd& ranges,
-                                            const Eigen::MatrixXd& R, double gate);
+                                            const Eigen::MatrixXd& R, double gate,
+                                            RangeOrder order = RangeOrder::kFirst);
 
   // EKF update on the mean of ranges to several anchors, (1/N) sum |p - a_i|,
   // with variance `variance`: the range information without the bearing
@@ -64,7 +74,8 @@ class CvFilter {
   // NIS of a position fix or of ranges without updating (for association).
   absl::StatusOr<double> PositionNis(const Eigen::Vector2d& z, const Eigen::Matrix2d& R) const;
   absl::StatusOr<double> RangesNis(const std::vector<Eigen::Vector2d>& anchors_O,
-                                   const Eigen::VectorXd& ranges, const Eigen::MatrixXd& R) const;
+                                   const Eigen::VectorXd& ranges, const Eigen::MatrixXd& R,
+                                   RangeOrder order = RangeOrder::kFirst) const;
 
   const Vector4& x() const { return x_; }
   const Matrix4& P() const { return P_; }

@@ -3,6 +3,7 @@
 #include <cmath>
 #include <random>
 
+#include "Eigen/Cholesky"
 #include "Eigen/Eigenvalues"
 #include "gtest/gtest.h"
 
@@ -137,4 +138,73 @@ TEST(CvFilterTest, RangeUpdateConvergesAndStaysConsistent) {
 }
 
 }  // namespace
+
+// The range update to second order: with the position uncertain across the
+// line of sight (UWB alone beside or behind the robot), the range's bend
+// biases it long and widens it. Monte Carlo over the prior: the second-order
+// innovation's NIS is chi-square with 2 dof on average, the first order's is
+// not.
+TEST(CvFilterTest, SecondOrderRangeModelIsConsistentWhereTheFirstOrderIsNot) {
+  const std::vector<Eigen::Vector2d> anchors = {{0.0, 0.3}, {0.0, -0.3}};
+  Matrix4 P = Matrix4::Zero();
+  P(0, 0) = 0.02 * 0.02;  // radial (the person is behind, on -x)
+  P(1, 1) = 0.30 * 0.30;  // tangential
+  P(2, 2) = P(3, 3) = 0.25;
+  Vector4 x;
+  x << -2.0, 0.0, 0.0, 0.0;
+  const CvFilter f = CvFilter::FromState(x, P);
+  const double sigma_r = 0.03;
+  const Eigen::Matrix2d R = Eigen::Matrix2d::Identity() * sigma_r * sigma_r;
+  std::mt19937 rng(7);
+  std::normal_distribution<double> n01;
+  const Eigen::Matrix2d L = P.topLeftCorner<2, 2>().llt().matrixL();
+  const int kSamples = 20000;
+  double nis_first = 0, nis_second = 0, mean_range0 = 0;
+  for (int i = 0; i < kSamples; ++i) {
+    const Eigen::Vector2d p = x.head<2>() + L * Eigen::Vector2d(n01(rng), n01(rng));
+    Eigen::VectorXd z(2);
+    for (int k = 0; k < 2; ++k) z(k) = (p - anchors[k]).norm() + sigma_r * n01(rng);
+    mean_range0 += z(0) / kSamples;
+    nis_first += *f.RangesNis(anchors, z, R, RangeOrder::kFirst) / kSamples;
+    nis_second += *f.RangesNis(anchors, z, R, RangeOrder::kSecond) / kSamples;
+  }
+  // The bend: E[|p - a|] = r + sigma_t^2 / (2 r) to second order (r = 2.02 m:
+  // +2.2 cm, most of a range sigma).
+  const double r0 = (x.head<2>() - anchors[0]).norm();
+  const double t2 = std::pow(anchors[0].y() / r0, 2) * P(0, 0) + std::pow(2.0 / r0, 2) * P(1, 1);
+  EXPECT_GT(mean_range0 - r0, 0.015);
+  EXPECT_NEAR(mean_range0, r0 + t2 / (2 * r0), 0.002);
+  // (1.88 measured: the quadratic overstates the bend of sqrt(r^2 + t^2) a
+  // little at 2 sigma.)
+  EXPECT_NEAR(nis_second, 2.0, 0.15) << "first order: " << nis_first;
+  EXPECT_GT(nis_first, 2.5);
+  // Where the position is known across the ray the two agree.
+  P(1, 1) = 0.02 * 0.02;
+  const CvFilter g = CvFilter::FromState(x, P);
+  Eigen::VectorXd z(2);
+  z << 2.05, 2.0;
+  EXPECT_NEAR(*g.RangesNis(anchors, z, R, RangeOrder::kFirst),
+              *g.RangesNis(anchors, z, R, RangeOrder::kSecond), 0.05);
+}
+
+// The second-order update keeps the covariance symmetric PSD (Joseph form).
+TEST(CvFilterTest, SecondOrderRangeUpdateKeepsPsd) {
+  const std::vector<Eigen::Vector2d> anchors = {{0.0, 0.3}, {0.0, -0.3}};
+  CvFilter f({-2.0, 0.4}, Eigen::Vector2d(0.01, 0.2).asDiagonal(), 1.0);
+  Eigen::VectorXd z(2);
+  z << 2.0, 2.1;
+  for (int i = 0; i < 50; ++i) {
+    f.Predict(0.01, 1.0);
+    auto r = f.UpdateRanges(anchors, z, Eigen::Matrix2d::Identity() * 0.0009, 1e9,
+                            RangeOrder::kSecond);
+    ASSERT_TRUE(r.ok());
+    ExpectSymmetricPsd(f.P());
+  }
+  Eigen::VectorXd one(1);
+  one << 2.0;
+  EXPECT_FALSE(f.UpdateRanges(anchors, one, Eigen::Matrix<double, 1, 1>::Identity() * 0.0009, 1e9,
+                              RangeOrder::kSecond)
+                   .ok());
+}
+
 }  // namespace tether::tracking

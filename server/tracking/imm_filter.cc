@@ -70,6 +70,11 @@ absl::StatusOr<UpdateResult> ImmFilter::UpdateModes(UpdateFn update, bool reweig
     log_l[j] = r->log_likelihood;
   }
   filters_ = std::move(updated);
+  // The mixture's likelihood, sum_j mu_j L_j, with the predicted mode
+  // probabilities.
+  const double top_l = *std::max_element(log_l.begin(), log_l.end());
+  double mixture = 0.0;
+  for (size_t j = 0; j < n; ++j) mixture += mu_[j] * std::exp(log_l[j] - top_l);
   if (n > 1 && reweigh) {
     const double top = *std::max_element(log_l.begin(), log_l.end());
     double sum = 0.0;
@@ -85,6 +90,7 @@ absl::StatusOr<UpdateResult> ImmFilter::UpdateModes(UpdateFn update, bool reweig
   Combine();
   UpdateResult result;
   result.applied = true;
+  result.log_likelihood = top_l + std::log(mixture);
   return result;
 }
 
@@ -106,14 +112,15 @@ absl::StatusOr<UpdateResult> ImmFilter::UpdatePosition(const Eigen::Vector2d& z,
 absl::StatusOr<UpdateResult> ImmFilter::UpdateRanges(const std::vector<Eigen::Vector2d>& anchors_O,
                                                      const Eigen::VectorXd& ranges,
                                                      const Eigen::MatrixXd& R, double gate,
-                                                     bool reweigh) {
-  auto nis = RangesNis(anchors_O, ranges, R);
+                                                     bool reweigh, RangeOrder order) {
+  auto nis = RangesNis(anchors_O, ranges, R, order);
   if (!nis.ok()) return nis.status();
   const int dof = static_cast<int>(ranges.size());
   if (!(*nis <= gate)) return UpdateResult{*nis, dof, 0.0, false};
   auto r = UpdateModes(
       [&](CvFilter& f) {
-        return f.UpdateRanges(anchors_O, ranges, R, std::numeric_limits<double>::infinity());
+        return f.UpdateRanges(anchors_O, ranges, R, std::numeric_limits<double>::infinity(),
+                              order);
       },
       reweigh);
   if (r.ok()) {
@@ -130,8 +137,23 @@ absl::StatusOr<double> ImmFilter::PositionNis(const Eigen::Vector2d& z,
 
 absl::StatusOr<double> ImmFilter::RangesNis(const std::vector<Eigen::Vector2d>& anchors_O,
                                             const Eigen::VectorXd& ranges,
-                                            const Eigen::MatrixXd& R) const {
-  return CvFilter::FromState(x_, P_).RangesNis(anchors_O, ranges, R);
+                                            const Eigen::MatrixXd& R, RangeOrder order) const {
+  return CvFilter::FromState(x_, P_).RangesNis(anchors_O, ranges, R, order);
+}
+
+ImmFilter ImmFilter::Reflected(const Eigen::Vector2d& point, const Eigen::Vector2d& normal) const {
+  const Eigen::Vector2d n = normal.normalized();
+  const Eigen::Matrix2d M = Eigen::Matrix2d::Identity() - 2.0 * n * n.transpose();
+  Matrix4 T = Matrix4::Identity();
+  T.topLeftCorner<2, 2>() = M;
+  Vector4 offset = Vector4::Zero();
+  offset.head<2>() = 2.0 * n * n.dot(point);  // p' = M p + 2 n n^T point
+  ImmFilter out = *this;
+  for (CvFilter& f : out.filters_) {
+    f = CvFilter::FromState(T * f.x() + offset, T * f.P() * T.transpose());
+  }
+  out.Combine();
+  return out;
 }
 
 void ImmFilter::Combine() {

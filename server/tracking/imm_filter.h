@@ -7,7 +7,8 @@
 // Each cycle: mix the modes' estimates by the Markov switching
 // probabilities over dt, predict each mode with its own q, update each with
 // the measurement (Joseph form, cv_filter.h), and reweigh the modes by their
-// measurement likelihoods. The published estimate is the moment-matched mix.
+// measurement likelihoods. The published estimate is the moment-matched mix;
+// an update's log_likelihood is the mixture's, log sum_j mu_j L_j.
 // Value type: thread-compatible (copied when the tracker rolls back).
 
 #include <vector>
@@ -39,10 +40,18 @@ class ImmFilter {
   absl::StatusOr<UpdateResult> UpdateRanges(const std::vector<Eigen::Vector2d>& anchors_O,
                                             const Eigen::VectorXd& ranges,
                                             const Eigen::MatrixXd& R, double gate,
-                                            bool reweigh = true);
+                                            bool reweigh = true,
+                                            RangeOrder order = RangeOrder::kFirst);
   absl::StatusOr<double> PositionNis(const Eigen::Vector2d& z, const Eigen::Matrix2d& R) const;
   absl::StatusOr<double> RangesNis(const std::vector<Eigen::Vector2d>& anchors_O,
-                                   const Eigen::VectorXd& ranges, const Eigen::MatrixXd& R) const;
+                                   const Eigen::VectorXd& ranges, const Eigen::MatrixXd& R,
+                                   RangeOrder order = RangeOrder::kFirst) const;
+
+  // The same filter with every mode's position reflected across the line
+  // through `point` with unit normal `normal`, velocities kept: the
+  // hypothesis that the person is at the mirror image on the other side of
+  // that line, moving as predicted (tracker.h, the UWB mirror).
+  ImmFilter Reflected(const Eigen::Vector2d& point, const Eigen::Vector2d& normal) const;
 
   // The moment-matched mix of the modes.
   const Vector4& x() const { return x_; }

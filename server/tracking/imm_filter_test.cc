@@ -1,5 +1,6 @@
 #include "server/tracking/imm_filter.h"
 
+#include <cmath>
 #include <random>
 
 #include "Eigen/Eigenvalues"
@@ -124,6 +125,74 @@ TEST(ImmFilterTest, RangeUpdateWithoutReweighingKeepsTheModeProbabilities) {
   // The state moved towards the ranges all the same.
   EXPECT_GT(imm.position().x(), 3.01);
   ExpectSymmetricPsd(imm.P());
+}
+
+
+// The mirror hypothesis: reflecting across the anchors' line mirrors every
+// mode's position and its covariance, keeps the velocity, and twice is the
+// identity; the two ranges see the filter and its mirror alike.
+TEST(ImmFilterTest, ReflectedAcrossTheAnchorsLineIsTheMirrorImage) {
+  ImmFilter imm(kTwoModes, {0.4, 2.0}, Eigen::Matrix2d::Identity() * 0.04, 1.0);
+  const std::vector<Eigen::Vector2d> anchors = {{0.0, -0.3}, {0.0, 0.3}};
+  const Eigen::MatrixXd R = Eigen::Matrix2d::Identity() * 0.0025;
+  Eigen::VectorXd z(2);
+  for (int k = 0; k < 20; ++k) {  // walking towards the line x = 0
+    imm.Predict(0.02);
+    const Eigen::Vector2d p(0.4 - 0.02 * k, 2.0 + 0.01 * k);
+    for (int i = 0; i < 2; ++i) z(i) = (p - anchors[i]).norm();
+    ASSERT_TRUE(imm.UpdateRanges(anchors, z, R, 1e9).ok());
+  }
+  // The line through the anchors: point (0, 0), normal (1, 0).
+  const ImmFilter m = imm.Reflected({0.0, 0.0}, {2.0, 0.0});  // the normal need not be unit
+  EXPECT_NEAR(m.position().x(), -imm.position().x(), 1e-12);
+  EXPECT_NEAR(m.position().y(), imm.position().y(), 1e-12);
+  EXPECT_LT((m.velocity() - imm.velocity()).norm(), 1e-12);
+  EXPECT_NEAR(m.P()(0, 0), imm.P()(0, 0), 1e-12);
+  EXPECT_NEAR(m.P()(0, 1), -imm.P()(0, 1), 1e-12);
+  EXPECT_NEAR(m.P()(0, 2), -imm.P()(0, 2), 1e-12);
+  EXPECT_NEAR(m.P()(1, 2), imm.P()(1, 2), 1e-12);
+  EXPECT_EQ(m.mode_probabilities(), imm.mode_probabilities());
+  ExpectSymmetricPsd(m.P());
+  const ImmFilter back = m.Reflected({0.0, 0.0}, {1.0, 0.0});
+  EXPECT_LT((back.x() - imm.x()).norm(), 1e-12);
+  EXPECT_LT((back.P() - imm.P()).norm(), 1e-12);
+  // A line off the origin: x = 1 reflects x to 2 - x.
+  EXPECT_NEAR(imm.Reflected({1.0, 5.0}, {-1.0, 0.0}).position().x(), 2.0 - imm.position().x(),
+              1e-12);
+  EXPECT_NEAR(*m.RangesNis(anchors, z, R), *imm.RangesNis(anchors, z, R), 1e-9);
+}
+
+// An update's likelihood is the mixture's, log sum_j mu_j L_j: with one mode,
+// the constant-velocity filter's own.
+TEST(ImmFilterTest, UpdateLikelihoodIsTheMixtures) {
+  const Eigen::Vector2d p(3.0, 0.5);
+  const Eigen::Matrix2d cov = Eigen::Matrix2d::Identity() * 0.04;
+  ImmFilter one({{0.3, 0.0}}, p, cov, 1.0);
+  CvFilter cv(p, cov, 1.0);
+  one.Predict(0.1);
+  cv.Predict(0.1, 0.3);
+  const Eigen::Vector2d z(3.1, 0.45);
+  const Eigen::Matrix2d R = Eigen::Matrix2d::Identity() * 0.0025;
+  auto a = one.UpdatePosition(z, R, 1e9);
+  auto b = cv.UpdatePosition(z, R, 1e9);
+  ASSERT_TRUE(a.ok() && b.ok());
+  EXPECT_NEAR(a->log_likelihood, b->log_likelihood, 1e-12);
+  // Two modes started alike: after the prediction they differ only by their
+  // densities, so each mode is a CvFilter predicted with its own q.
+  ImmFilter two(kTwoModes, p, cov, 1.0);
+  two.Predict(0.1);
+  const std::vector<double> mu = two.mode_probabilities();
+  double sum = 0.0;
+  for (int j = 0; j < 2; ++j) {
+    CvFilter mode(p, cov, 1.0);
+    mode.Predict(0.1, kTwoModes[j].accel_psd);
+    auto r = mode.UpdatePosition(z, R, 1e9);
+    ASSERT_TRUE(r.ok());
+    sum += mu[j] * std::exp(r->log_likelihood);
+  }
+  auto c = two.UpdatePosition(z, R, 1e9);
+  ASSERT_TRUE(c.ok());
+  EXPECT_NEAR(c->log_likelihood, std::log(sum), 1e-9);
 }
 
 }  // namespace

@@ -235,6 +235,7 @@ void Tracker::PredictAll(absl::Time t) {
   for (auto& [id, track] : state_.tracks) {
     if (t > track.time) {
       track.filter.Predict(absl::ToDoubleSeconds(t - track.time));
+      if (track.mirror) track.mirror->Predict(absl::ToDoubleSeconds(t - track.time));
       track.time = t;
     }
   }
@@ -354,6 +355,7 @@ void Tracker::ApplyCamera(const PersonDetections& d, std::vector<TrackEstimate>*
     if (!r.ok()) continue;
     ++state_.counters.camera_updates;
     track.last_camera = t;
+    track.mirror.reset();  // the camera sees the side
     ++track.hits;
     if (track.status != TrackEstimate::Status::kConfirmed &&
         track.hits >= config_.tracking.confirm_hits) {
@@ -484,6 +486,9 @@ void Tracker::ApplyUwb(const UwbRanging& r, std::vector<TrackEstimate>* changes)
     return R;
   };
   const double gate = usable.size() == 1 ? gate1_ : gate2_;
+  const RangeOrder range_order = config_.tracking.range_update_second_order
+                                     ? RangeOrder::kSecond
+                                     : RangeOrder::kFirst;
   auto nis_of = [&](const Track& track) -> double {
     if (config_.tracking.uwb_update == config::UwbUpdate::kClosedForm) {
       if (!fix) return std::numeric_limits<double>::infinity();
@@ -495,7 +500,7 @@ void Tracker::ApplyUwb(const UwbRanging& r, std::vector<TrackEstimate>* changes)
       }
       return best;
     }
-    auto nis = track.filter.RangesNis(anchors_O, z, range_cov_for(track));
+    auto nis = track.filter.RangesNis(anchors_O, z, range_cov_for(track), range_order);
     return nis.ok() ? *nis : std::numeric_limits<double>::infinity();
   };
   auto update = [&](Track& track) -> bool {
@@ -511,10 +516,60 @@ void Tracker::ApplyUwb(const UwbRanging& r, std::vector<TrackEstimate>* changes)
     }
     const bool camera_fresh =
         track.last_camera && t - *track.last_camera <= config_.tracking.camera_fresh;
-    auto res = track.filter.UpdateRanges(anchors_O, z, range_cov_for(track),
-                                         std::numeric_limits<double>::infinity(),
-                                         camera_fresh || config_.tracking.imm_reweigh_on_uwb_alone);
-    return res.ok() && res->applied;
+    const Eigen::MatrixXd R = range_cov_for(track);
+    const bool reweigh = camera_fresh || config_.tracking.imm_reweigh_on_uwb_alone;
+    const double inf = std::numeric_limits<double>::infinity();
+    // The mirror hypothesis (tracker.h): two ranges cannot tell the side of
+    // the anchors' line, so near it, outside the view, the track carries its
+    // mirror image as a second filter, and the ranges' likelihoods over the
+    // following cycles decide which one moves as a person does.
+    const bool two_ranges = anchors.size() == 2 && usable.size() == 2;
+    const Eigen::Vector2d mid = 0.5 * (pose.ToO(anchors[0].p_RA) + pose.ToO(anchors[1].p_RA));
+    const Eigen::Vector2d along = (pose.ToO(anchors[0].p_RA) - pose.ToO(anchors[1].p_RA)).normalized();
+    const Eigen::Vector2d normal(-along.y(), along.x());
+    if (config_.tracking.mirror_hypothesis && two_ranges && !camera_fresh && !track.mirror) {
+      const double side = normal.dot(track.filter.position() - mid);
+      const double sigma = std::sqrt(normal.dot(track.filter.position_cov() * normal));
+      // Probability mass of the prediction beyond the line.
+      const double beyond = 0.5 * std::erfc(std::abs(side) / (sigma * std::sqrt(2.0)));
+      if (beyond > config_.tracking.mirror_split_probability) {
+        track.mirror = track.filter.Reflected(mid, normal);
+        track.mirror_weight = beyond;
+        ++state_.counters.mirror_splits;
+      }
+    }
+    auto res = track.filter.UpdateRanges(anchors_O, z, R, inf, reweigh, range_order);
+    if (!res.ok() || !res->applied) return false;
+    if (track.mirror) {
+      auto mirror_res = track.mirror->UpdateRanges(anchors_O, z, R, inf, reweigh, range_order);
+      if (!mirror_res.ok() || !mirror_res->applied) {
+        track.mirror.reset();
+        return true;
+      }
+      // w' = w L_m / (w L_m + (1 - w) L), in logs.
+      const double a = std::log(1.0 - track.mirror_weight) + res->log_likelihood;
+      const double b = std::log(track.mirror_weight) + mirror_res->log_likelihood;
+      track.mirror_weight = 1.0 / (1.0 + std::exp(a - b));
+      if (track.mirror_weight > 0.5) {
+        std::swap(track.filter, *track.mirror);
+        track.mirror_weight = 1.0 - track.mirror_weight;
+        ++state_.counters.mirror_swaps;
+      }
+      // Drop the mirror once it is unlikely, or once both hypotheses are on
+      // the same side and overlap (it crossed the line too).
+      const Eigen::Vector2d d = track.mirror->position() - track.filter.position();
+      const double overlap = d.dot((track.filter.position_cov() + track.mirror->position_cov())
+                                       .ldlt()
+                                       .solve(d));
+      const bool same_side = normal.dot(track.filter.position() - mid) *
+                                 normal.dot(track.mirror->position() - mid) >
+                             0.0;
+      if (track.mirror_weight < config_.tracking.mirror_drop_probability ||
+          (same_side && overlap < 4.0)) {
+        track.mirror.reset();
+      }
+    }
+    return true;
   };
   auto record_source = [&](Track& track) {
     SourceFix s;
@@ -535,15 +590,71 @@ void Tracker::ApplyUwb(const UwbRanging& r, std::vector<TrackEstimate>* changes)
     track.uwb_fix = s;
   };
 
+  const auto camera_fresh_at = [&](const Track& track) {
+    return track.last_camera && t - *track.last_camera <= config_.tracking.camera_fresh;
+  };
+  // Identity evidence against the operator: a face or body score measured
+  // and below its threshold.
+  const auto known_other = [&](const Track& track) {
+    return (track.face_score > -0.5 && track.face_score < config_.tracking.face_match_threshold) ||
+           (track.body_score > -0.5 && track.body_score < config_.tracking.body_match_threshold);
+  };
+
   // 1. The operator's track, if UWB agrees with it.
   auto op = state_.tracks.find(state_.operator_track);
   if (op != state_.tracks.end() && nis_of(op->second) <= gate) {
+    // Two ranges agree with two mirror positions. While the camera does not
+    // see the operator's track, a confirmed track the camera does see that
+    // also agrees with the ranges is the tag's side (the camera resolves the
+    // mirror, the front/back rule): after kSwitchCycles cycles the
+    // operator moves to it, unless its face or body says it is someone else.
+    if (!camera_fresh_at(op->second) && anchors.size() == 2) {
+      uint64_t seen_id = 0;
+      double seen_nis = gate;
+      for (auto& [id, track] : state_.tracks) {
+        if (id == state_.operator_track || !camera_fresh_at(track) || known_other(track) ||
+            track.status == TrackEstimate::Status::kTentative) {
+          continue;
+        }
+        const double nis = nis_of(track);
+        if (nis <= seen_nis) {
+          seen_nis = nis;
+          seen_id = id;
+        }
+      }
+      if (seen_id != 0) {
+        if (state_.switch_candidate == seen_id) {
+          ++state_.switch_count;
+        } else {
+          state_.switch_candidate = seen_id;
+          state_.switch_count = 1;
+        }
+        if (state_.switch_count >= kSwitchCycles) {
+          SetOperatorTrack(seen_id, absl::StrCat("the camera sees ", TrackLabel(seen_id),
+                                                 " where the UWB ranges also agree (the mirror "
+                                                 "resolved) for ",
+                                                 kSwitchCycles, " cycles"));
+          Track& track = state_.tracks[seen_id];
+          record_source(track);
+          if (update(track)) {
+            ++state_.counters.uwb_updates;
+            track.last_uwb = t;
+            changes->push_back(ToEstimate(track, pose));
+          }
+          return;
+        }
+      } else {
+        state_.switch_candidate = 0;
+        state_.switch_count = 0;
+      }
+    } else {
+      state_.switch_candidate = 0;
+      state_.switch_count = 0;
+    }
     record_source(op->second);
     if (update(op->second)) {
       ++state_.counters.uwb_updates;
       op->second.last_uwb = t;
-      state_.switch_candidate = 0;
-      state_.switch_count = 0;
       changes->push_back(ToEstimate(op->second, pose));
     }
     return;
@@ -713,6 +824,17 @@ void Tracker::UpdateFollower(absl::Time t) {
   state_.pending_reason.clear();
 }
 
+Eigen::Matrix2d Tracker::PublishedPositionCov(const Track& track) {
+  if (!track.mirror) return track.filter.position_cov();
+  // The second moment about the published (likelier) mean, the mirror's share
+  // included: the side is not settled yet, and the covariance says how far
+  // off the estimate is if it is the other one.
+  const double w = track.mirror_weight;
+  const Eigen::Vector2d d = track.mirror->position() - track.filter.position();
+  return (1.0 - w) * track.filter.position_cov() +
+         w * (track.mirror->position_cov() + d * d.transpose());
+}
+
 TrackEstimate Tracker::ToEstimate(const Track& track, const RobotPose& pose) const {
   TrackEstimate e;
   e.id = track.id;
@@ -720,7 +842,7 @@ TrackEstimate Tracker::ToEstimate(const Track& track, const RobotPose& pose) con
   e.measurement_time = track.time;
   const Eigen::Matrix2d R_RO = pose.R_OR().transpose();
   e.position.mean = pose.ToR(track.filter.position());
-  e.position.cov = R_RO * track.filter.position_cov() * R_RO.transpose();
+  e.position.cov = R_RO * PublishedPositionCov(track) * R_RO.transpose();
   e.velocity = R_RO * track.filter.velocity();
   if (track.id == state_.operator_track && !target_.empty()) {
     // The operator's tag is on this track.
@@ -772,7 +894,7 @@ TargetEstimate Tracker::MakeTarget(absl::Time t, bool revision) {
     const Eigen::Matrix2d R_RO = pose.R_OR().transpose();
     models::Gaussian2 odom;
     odom.mean = track.filter.position();
-    odom.cov = track.filter.position_cov();
+    odom.cov = PublishedPositionCov(track);
     e.odom_position = odom;
     e.odom_velocity = track.filter.velocity();
     models::Gaussian2 p;

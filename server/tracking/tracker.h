@@ -55,6 +55,8 @@ struct TrackerCounters {
   uint64_t uwb_errors = 0;     // invalid ranges
   uint64_t obstructed = 0;     // ranges flagged by the obstruction rule
   uint64_t operator_switches = 0;
+  uint64_t mirror_splits = 0;  // the operator's track took on its mirror hypothesis
+  uint64_t mirror_swaps = 0;   // the mirror became the likelier and was published
 };
 
 struct TrackerOutput {
@@ -105,6 +107,12 @@ class Tracker {
   struct Track {
     uint64_t id = 0;
     ImmFilter filter;  // one mode for motion_model cv
+    // The mirror hypothesis: the filter reflected across the anchors' line,
+    // kept while the ranges cannot tell the side (TrackingConfig's
+    // mirror_hypothesis), with its probability (< 0.5: `filter` is the
+    // likelier one and is what is published).
+    std::optional<ImmFilter> mirror;
+    double mirror_weight = 0.0;
     absl::Time time;  // the filter's time
     TrackEstimate::Status status = TrackEstimate::Status::kTentative;
     int hits = 0;
@@ -155,6 +163,9 @@ class Tracker {
   // appends the deletions to `changes`.
   void RestartOnNewTimeBase(std::vector<TrackEstimate>* changes);
   TrackEstimate ToEstimate(const Track& track, const RobotPose& pose) const;
+  // The track's position covariance in O as published: with a mirror
+  // hypothesis, the second moment about the likelier mean.
+  static Eigen::Matrix2d PublishedPositionCov(const Track& track);
   RobotPose PoseAt(absl::Time t) const;
   double OperatorSimilarity(const std::vector<float>& e,
                             const std::vector<std::vector<float>>& templates) const;

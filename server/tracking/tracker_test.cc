@@ -184,29 +184,74 @@ TEST(TrackerTest, FollowsTheOperatorWithHonestCovariance) {
 // the robot. Beside the robot (near the anchor baseline's axis) the ranges
 // carry little bearing with the paper's 0.6 m spacing, so the accuracy bound
 // there is looser than the side check.
+// Beside the robot (on the anchors' line) the two ranges cannot tell front
+// from back; outside the view the track carries its mirror hypothesis there
+// and keeps the side. Without it (mirror_hypothesis: false) seeds 1 and 9 of
+// these twelve leave on the mirror side for 10-30 s.
 TEST(TrackerTest, WalkingAFullCircleAroundTheRobotKeepsTheRightSide) {
-  auto c = ScenarioConfig("behind", 40);
+  for (uint64_t seed = 1; seed <= 12; ++seed) {
+    auto c = ScenarioConfig("behind", 60, seed);
+    SimRun run = Simulate(c);
+    Tracker tracker(c);
+    SetSimTarget(&tracker, *run.sim);
+    auto estimates = Track(&tracker, run);
+    int behind = 0, right_side = 0, close = 0;
+    double worst = 0;
+    for (const auto& e : estimates) {
+      if (!e.position) continue;
+      const GroundTruth truth = run.sim->TruthAt(e.measurement_time);
+      const double err = ErrorToOperator(*run.sim, e);
+      worst = std::max(worst, err);
+      if (truth.people[0].p_R.x() < -0.5) {
+        ++behind;
+        right_side += e.position->mean.x() < 0;
+        close += err < 0.5;
+      }
+    }
+    ASSERT_GT(behind, 100) << "the scenario should take the operator behind the robot";
+    // (Crossing the line the published side may lag for a few cycles: 96-99 %
+    // here; a track that leaves on the mirror side scores 60-80 %.)
+    EXPECT_GT(static_cast<double>(right_side) / behind, 0.95)
+        << "seed " << seed << ": the mirror solution was taken";
+    EXPECT_GT(static_cast<double>(close) / behind, 0.9) << "seed " << seed;
+    EXPECT_LT(worst, 1.5) << "seed " << seed;
+    EXPECT_GT(tracker.counters().mirror_splits, 0u) << "seed " << seed;
+  }
+}
+
+// Beside the robot two ranges cannot tell front from back, and outside the
+// view the track may leave on the mirror side (seed 1 of `behind` does at
+// about 45 s without the mirror hypothesis). Once the operator is back in the camera's view, the camera
+// decides: within 2 s of re-entering it the estimate is on them again.
+TEST(TrackerTest, TheCameraResolvesTheMirrorWhenTheOperatorComesBackIntoView) {
+  auto c = ScenarioConfig("behind", 60);
+  c.tracking.mirror_hypothesis = false;  // so that the track does leave on the mirror side
   SimRun run = Simulate(c);
   Tracker tracker(c);
   SetSimTarget(&tracker, *run.sim);
   auto estimates = Track(&tracker, run);
-  int behind = 0, right_side = 0, close = 0;
+  const double tan_half_fov = 0.5 * c.camera.intrinsics.width / c.camera.intrinsics.fx;
+  std::optional<absl::Time> entered;
+  int scored = 0, far = 0;
   double worst = 0;
   for (const auto& e : estimates) {
     if (!e.position) continue;
-    const GroundTruth truth = run.sim->TruthAt(e.measurement_time);
+    const Eigen::Vector2d p = run.sim->TruthAt(e.measurement_time).people[0].p_R;
+    // Well inside the view (a 10 % margin on the half-angle).
+    const bool in_view = p.x() > 1.0 && std::abs(p.y()) < 0.9 * tan_half_fov * p.x();
+    if (!in_view) {
+      entered.reset();
+      continue;
+    }
+    if (!entered) entered = e.measurement_time;
+    if (e.measurement_time - *entered < absl::Seconds(2)) continue;
+    ++scored;
     const double err = ErrorToOperator(*run.sim, e);
     worst = std::max(worst, err);
-    if (truth.people[0].p_R.x() < -0.5) {
-      ++behind;
-      right_side += e.position->mean.x() < 0;
-      close += err < 0.5;
-    }
+    far += err > 0.5;
   }
-  ASSERT_GT(behind, 100) << "the scenario should take the operator behind the robot";
-  EXPECT_GT(static_cast<double>(right_side) / behind, 0.99) << "the mirror solution was taken";
-  EXPECT_GT(static_cast<double>(close) / behind, 0.9);
-  EXPECT_LT(worst, 1.5);
+  ASSERT_GT(scored, 200);
+  EXPECT_EQ(far, 0) << "worst error " << worst << " m";
 }
 
 TEST(TrackerTest, LeavingTheViewDegradesToUwbOnlyAndComesBack) {
@@ -293,11 +338,18 @@ TEST(TrackerTest, AStandingPersonStaysStillWhileTheRobotTurns) {
     if (out.target && out.target->position) last = out.target;
   }
   ASSERT_TRUE(last && last->odom_position);
-  EXPECT_LT((last->odom_position->mean - person_O).norm(), 0.05);
+  // Ranges alone leave the bearing uncertain (sigma 0.4-0.8 m across the ray
+  // here), and the second-order range update puts the mean where the bend of
+  // that uncertainty says (5.6 cm inside the circle of the exact ranges), so
+  // the bound is 10 cm and the error sits well within the covariance. Without
+  // the odometry the person would swing by 1.8 rad, 7 m.
+  const Eigen::Vector2d err_O = last->odom_position->mean - person_O;
+  EXPECT_LT(err_O.norm(), 0.1);
+  EXPECT_LT(err_O.dot(last->odom_position->cov.inverse() * err_O), 1.0);
   EXPECT_LT(last->odom_velocity->norm(), 0.05);
   // In R the person has swung by the robot's yaw.
   const RobotPose pose{Eigen::Vector2d::Zero(), 0.3 * 0.02 * 299};
-  EXPECT_LT((last->position->mean - pose.ToR(person_O)).norm(), 0.05);
+  EXPECT_LT((last->position->mean - pose.ToR(person_O)).norm(), 0.1);
 }
 
 }  // namespace

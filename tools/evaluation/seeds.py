@@ -1,0 +1,78 @@
+#!/usr/bin/python3
+"""Runs `tether evaluate` over several seeds and summarises the tracker.
+
+One seed is one draw of the simulator's noise and people; a figure that moves
+with the seed (a track leaving on the UWB mirror side, a coverage at the edge
+of its band) needs several. For each scenario this prints, per seed, the
+range-update tracker's total RMSE over all outputs and its 95 % ellipse
+coverage, then how many seeds have the coverage in [0.93, 0.97] and how many
+have an RMSE above --flip_m (a track on the mirror side for seconds).
+
+  tools/evaluation/seeds.py [--tether build/server/main/tether] [--seeds 12]
+      [--scenario NAME ...] [--config FILE] [--json FILE]
+"""
+
+import argparse
+import json
+import subprocess
+import sys
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--tether", default="build/server/main/tether")
+    ap.add_argument("--seeds", type=int, default=12, help="seeds 1..N")
+    ap.add_argument("--scenario", action="append", default=[])
+    ap.add_argument("--config", help="configuration file for tether evaluate")
+    ap.add_argument("--flip_m", type=float, default=0.5,
+                    help="an RMSE above this counts as a mirror flip")
+    ap.add_argument("--json", help="also write the figures as JSON")
+    args = ap.parse_args()
+    if args.seeds < 1:
+        print("seeds.py: --seeds must be >= 1", file=sys.stderr)
+        return 2
+
+    rows = {}  # scenario -> list of (seed, rmse, coverage)
+    for seed in range(1, args.seeds + 1):
+        cmd = [args.tether, "evaluate", "--seed", str(seed)]
+        for s in args.scenario:
+            cmd += ["--scenario", s]
+        if args.config:
+            cmd += ["--config", args.config]
+        run = subprocess.run(cmd, capture_output=True, text=True)
+        if run.returncode != 0:
+            print(f"seeds.py: {' '.join(cmd)} failed ({run.returncode}):\n{run.stderr}",
+                  file=sys.stderr)
+            return 1
+        for line in run.stdout.splitlines():
+            if not line.startswith("{"):
+                continue
+            d = json.loads(line)
+            tr = d["tracker"]["ranges"]
+            rows.setdefault(d["scenario"], []).append(
+                (seed, tr["all"]["total_m"], tr["nees"]["coverage95"]))
+
+    print(f"Range-update tracker, seeds 1-{args.seeds}: total RMSE over all outputs [m] / "
+          "95 % coverage")
+    summary = {}
+    for scenario, values in rows.items():
+        in_band = sum(1 for _, _, c in values if 0.93 <= c <= 0.97)
+        flips = sum(1 for _, r, _ in values if r > args.flip_m)
+        cells = " ".join(f"{r:.3f}/{c:.3f}" for _, r, c in values)
+        print(f"{scenario:14s} {cells}  | in band {in_band}/{len(values)}, "
+              f"RMSE > {args.flip_m} m: {flips}")
+        summary[scenario] = {
+            "seeds": [s for s, _, _ in values],
+            "rmse_m": [r for _, r, _ in values],
+            "coverage95": [c for _, _, c in values],
+            "coverage_in_band": in_band,
+            "flips": flips,
+        }
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(summary, f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
