@@ -550,6 +550,10 @@ void Tracker::ApplyUwb(const UwbRanging& r, std::vector<TrackEstimate>* changes)
       const double a = std::log(1.0 - track.mirror_weight) + res->log_likelihood;
       const double b = std::log(track.mirror_weight) + mirror_res->log_likelihood;
       track.mirror_weight = 1.0 / (1.0 + std::exp(a - b));
+      if (!std::isfinite(track.mirror_weight)) {
+        track.mirror.reset();
+        return true;
+      }
       if (track.mirror_weight > 0.5) {
         std::swap(track.filter, *track.mirror);
         track.mirror_weight = 1.0 - track.mirror_weight;
