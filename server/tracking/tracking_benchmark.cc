@@ -16,7 +16,7 @@ void BM_CvPredictUpdatePosition(benchmark::State& state) {
 }
 BENCHMARK(BM_CvPredictUpdatePosition);
 
-void BM_CvPredictUpdateRanges(benchmark::State& state) {
+void PredictUpdateRanges(benchmark::State& state, RangeOrder order) {
   CvFilter f({4.0, 1.0}, Eigen::Matrix2d::Identity() * 0.01, 1.0);
   const std::vector<Eigen::Vector2d> anchors = {{0, -0.3}, {0, 0.3}};
   Eigen::VectorXd z(2);
@@ -24,11 +24,22 @@ void BM_CvPredictUpdateRanges(benchmark::State& state) {
   const Eigen::MatrixXd R = Eigen::MatrixXd::Identity(2, 2) * 0.0025;
   for (auto _ : state) {
     f.Predict(0.02, 0.5);
-    auto r = f.UpdateRanges(anchors, z, R, 1e9);
+    auto r = f.UpdateRanges(anchors, z, R, 1e9, order);
     benchmark::DoNotOptimize(r);
   }
 }
+
+void BM_CvPredictUpdateRanges(benchmark::State& state) {
+  PredictUpdateRanges(state, RangeOrder::kFirst);
+}
 BENCHMARK(BM_CvPredictUpdateRanges);
+
+// The tracker's default (decisions/0011): the range's bend in the predicted
+// range and the innovation covariance.
+void BM_CvPredictUpdateRangesSecondOrder(benchmark::State& state) {
+  PredictUpdateRanges(state, RangeOrder::kSecond);
+}
+BENCHMARK(BM_CvPredictUpdateRangesSecondOrder);
 
 }  // namespace
 }  // namespace tether::tracking
