@@ -23,6 +23,13 @@ if(TARGET tetherd)
             --subscribers 7 --stalled 1 --warmup_s 1 --duration_s 2 --check --check_min_rate_hz 25
     WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
   set_tests_properties(tether_loadgen_smoke_two_fanout_threads PROPERTIES LABELS load TIMEOUT 15)
+  # Pinned (--server_cpus, --cpus; CPU 0 exists everywhere): --check fails
+  # unless the kernel reports the affinity asked for.
+  add_test(NAME tether_loadgen_smoke_pinned
+    COMMAND tether_loadgen --spawn_server $<TARGET_FILE:tetherd> --server_cpus 0 --cpus 0
+            --subscribers 3 --warmup_s 1 --duration_s 2 --check --check_min_rate_hz 25
+    WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+  set_tests_properties(tether_loadgen_smoke_pinned PROPERTIES LABELS load TIMEOUT 15)
   # Stalled subscribers in a frozen (SIGSTOPped) child process: nothing reads
   # their sockets; the readers must still be served (--check).
   add_test(NAME tether_loadgen_smoke_frozen_stalled

@@ -4,6 +4,7 @@
 //       [--stalled 100] [--max_rate_hz 0] [--server_pid PID] [--json out.json]
 //   tether_loadgen --spawn_server build/server/main/tetherd [--spawn_config FILE] ...
 //   tether_loadgen ... --stalled 100 --stalled_frozen
+//   tether_loadgen --spawn_server ... --server_cpus 0 --cpus 1
 //
 // Every subscriber is a gRPC callback-API reactor (ClientReadReactor): no
 // thread per subscriber; gRPC's own callback threads run them. By default each
@@ -28,10 +29,16 @@
 // /proc/PID/status), sampled once a second. The server's pid is --server_pid,
 // the child started by --spawn_server, or the process listening on the
 // target's TCP port. Exit status: 0, or 1 on an error or a failed --check.
+//
+// --cpus and --server_cpus pin this process and the spawned server to CPU
+// sets of their own (sched_setaffinity): on one machine the two otherwise
+// share the cores, and the subscribers' receive work, which in a deployment
+// runs on the AGV controllers and dashboards, competes with the server's.
 
 #include <fcntl.h>
 #include <netinet/in.h>
 #include <signal.h>
+#include <sched.h>
 #include <sys/prctl.h>
 #include <sys/resource.h>
 #include <sys/socket.h>
@@ -84,6 +91,10 @@ ABSL_FLAG(bool, frozen_child, false, "internal: the --stalled_frozen child");
 ABSL_FLAG(bool, check_frozen_closed, false,
           "with --check and --stalled_frozen: also fail unless the server closed every frozen "
           "connection by the end of the window (service.keepalive_ms)");
+ABSL_FLAG(std::string, cpus, "",
+          "pin this process to these CPUs (a list such as 1 or 0,2-3; empty = no pinning)");
+ABSL_FLAG(std::string, server_cpus, "",
+          "with --spawn_server: pin the server to these CPUs (as --cpus)");
 ABSL_FLAG(bool, check, false,
           "exit 1 unless every stream opened, every reading subscriber received poses, and the "
           "latencies and server figures are sane (smoke test)");
@@ -200,6 +211,20 @@ ProcSample SampleProc(int pid) {
   return s;
 }
 
+// The CPUs a process may run on, from /proc/PID/status ("0-1"; "" when
+// unreadable).
+std::string CpusAllowed(int pid) {
+  std::ifstream status("/proc/" + std::to_string(pid) + "/status");
+  std::string line;
+  while (std::getline(status, line)) {
+    if (line.rfind("Cpus_allowed_list:", 0) == 0) {
+      const size_t v = line.find_first_not_of(" \t", 18);
+      return v == std::string::npos ? "" : line.substr(v);
+    }
+  }
+  return "";
+}
+
 // One row of /proc/net/tcp or /proc/net/tcp6: the local address (hex
 // "ADDR:PORT"), the state (hex, "01" established, "08" CLOSE_WAIT, "0A"
 // listening) and the socket's inode.
@@ -287,7 +312,38 @@ int FreeLoopbackPort() {
   return port;
 }
 
-pid_t Spawn(const std::string& binary, const std::string& listen, const std::string& config) {
+// Parses a CPU list ("1", "0,2-3") into `set`; false (with `error`) on a
+// malformed list or a CPU beyond CPU_SETSIZE.
+bool ParseCpuList(const std::string& list, cpu_set_t* set, std::string* error) {
+  CPU_ZERO(set);
+  std::stringstream in(list);
+  std::string item;
+  int count = 0;
+  while (std::getline(in, item, ',')) {
+    int lo = -1, hi = -1;
+    char extra = 0;
+    const bool range = std::sscanf(item.c_str(), "%d-%d%c", &lo, &hi, &extra) == 2;
+    if (!range && std::sscanf(item.c_str(), "%d%c", &lo, &extra) == 1) hi = lo;
+    if (hi == -1) {
+      *error = "'" + item + "' is not a CPU number or range";
+      return false;
+    }
+    if (lo < 0 || hi < lo || hi >= CPU_SETSIZE) {
+      *error = "'" + item + "' is out of range (0-" + std::to_string(CPU_SETSIZE - 1) + ")";
+      return false;
+    }
+    for (int c = lo; c <= hi; ++c) CPU_SET(c, set);
+    ++count;
+  }
+  if (count == 0) {
+    *error = "empty CPU list";
+    return false;
+  }
+  return true;
+}
+
+pid_t Spawn(const std::string& binary, const std::string& listen, const std::string& config,
+            const cpu_set_t* cpus) {
   std::vector<std::string> args = {binary, "--listen", listen};
   if (!config.empty()) {
     args.push_back("--config");
@@ -296,6 +352,10 @@ pid_t Spawn(const std::string& binary, const std::string& listen, const std::str
   const pid_t pid = fork();
   if (pid == 0) {
     prctl(PR_SET_PDEATHSIG, SIGTERM);
+    if (cpus != nullptr && sched_setaffinity(0, sizeof(*cpus), cpus) != 0) {
+      std::perror("tether_loadgen: --server_cpus");
+      _exit(127);
+    }
     std::vector<char*> argv;
     for (std::string& a : args) argv.push_back(a.data());
     argv.push_back(nullptr);
@@ -466,6 +526,33 @@ int main(int argc, char** argv) {
     setrlimit(RLIMIT_NOFILE, &rl);
   }
 
+  // Pinning first, so that gRPC's threads inherit it.
+  cpu_set_t self_cpus, server_cpus;
+  const std::string cpus_flag = absl::GetFlag(FLAGS_cpus);
+  const std::string server_cpus_flag = absl::GetFlag(FLAGS_server_cpus);
+  std::string cpu_error;
+  if (!cpus_flag.empty()) {
+    if (!ParseCpuList(cpus_flag, &self_cpus, &cpu_error)) {
+      std::fprintf(stderr, "tether_loadgen: --cpus: %s\n", cpu_error.c_str());
+      return 1;
+    }
+    if (sched_setaffinity(0, sizeof(self_cpus), &self_cpus) != 0) {
+      std::fprintf(stderr, "tether_loadgen: --cpus %s: %s (this machine has %u CPUs)\n",
+                   cpus_flag.c_str(), std::strerror(errno), std::thread::hardware_concurrency());
+      return 1;
+    }
+  }
+  if (!server_cpus_flag.empty()) {
+    if (absl::GetFlag(FLAGS_spawn_server).empty()) {
+      std::fprintf(stderr, "tether_loadgen: --server_cpus needs --spawn_server\n");
+      return 1;
+    }
+    if (!ParseCpuList(server_cpus_flag, &server_cpus, &cpu_error)) {
+      std::fprintf(stderr, "tether_loadgen: --server_cpus: %s\n", cpu_error.c_str());
+      return 1;
+    }
+  }
+
   std::string target = absl::GetFlag(FLAGS_target);
   pid_t child = 0;
   int server_pid = absl::GetFlag(FLAGS_server_pid);
@@ -476,7 +563,8 @@ int main(int argc, char** argv) {
       return 1;
     }
     target = "127.0.0.1:" + std::to_string(port);
-    child = Spawn(bin, target, absl::GetFlag(FLAGS_spawn_config));
+    child = Spawn(bin, target, absl::GetFlag(FLAGS_spawn_config),
+                  server_cpus_flag.empty() ? nullptr : &server_cpus);
     if (server_pid == 0) server_pid = child;
   }
   pid_t frozen = 0;
@@ -660,6 +748,13 @@ int main(int argc, char** argv) {
               target.c_str(), n_active, n_stalled_total, stalled_frozen ? " (frozen process)" : "",
               n_reader_channels, n_stalled_total,
               absl::GetFlag(FLAGS_max_rate_hz), duration_s, warmup_s, open_ms);
+  // The affinity as the kernel reports it, not as asked.
+  const std::string server_allowed = server_pid > 0 ? CpusAllowed(server_pid) : "";
+  const std::string self_allowed = CpusAllowed(getpid());
+  if (!cpus_flag.empty() || !server_cpus_flag.empty()) {
+    std::printf("  %-44s server %s, load generator %s\n", "CPUs allowed (Cpus_allowed_list)",
+                server_allowed.c_str(), self_allowed.c_str());
+  }
   std::printf("  %-44s %s\n", "streams failed (not CANCELLED at the end)",
               failed == 0 ? "0" : (std::to_string(failed) + " (first: " + first_error + ")").c_str());
   if (streams_failed_early > 0) {
@@ -699,6 +794,8 @@ int main(int argc, char** argv) {
   if (const std::string json_path = absl::GetFlag(FLAGS_json); !json_path.empty()) {
     std::ostringstream j;
     j << "{\n  \"target\": \"" << target << "\",\n"
+      << "  \"cpus_allowed\": \"" << self_allowed << "\",\n"
+      << "  \"server_cpus_allowed\": \"" << server_allowed << "\",\n"
       << "  \"subscribers\": " << n_active << ",\n  \"stalled\": " << n_stalled_total << ",\n"
       << "  \"stalled_frozen\": " << (stalled_frozen ? "true" : "false") << ",\n"
       << "  \"frozen_connections_closed\": " << frozen_states.closed_by_peer << ",\n"
@@ -755,6 +852,20 @@ int main(int argc, char** argv) {
     }
     if (srv0 == nullptr || !(srv0->rss_mb > 0) || !(srv_mean >= 0)) {
       problems.push_back("no server CPU/RSS figures");
+    }
+    // Pinning took: the kernel's affinity is the set asked for.
+    auto same_cpus = [](const std::string& allowed, const cpu_set_t& want) {
+      cpu_set_t got;
+      std::string ignored;
+      return ParseCpuList(allowed, &got, &ignored) && CPU_EQUAL(&got, &want);
+    };
+    if (!server_cpus_flag.empty() && !same_cpus(server_allowed, server_cpus)) {
+      problems.push_back("server CPUs allowed '" + server_allowed + "', asked for '" +
+                         server_cpus_flag + "'");
+    }
+    if (!cpus_flag.empty() && !same_cpus(self_allowed, self_cpus)) {
+      problems.push_back("load generator CPUs allowed '" + self_allowed + "', asked for '" +
+                         cpus_flag + "'");
     }
     if (absl::GetFlag(FLAGS_check_frozen_closed) &&
         (frozen == 0 || frozen_states.established > 0 || frozen_states.closed_by_peer == 0)) {
