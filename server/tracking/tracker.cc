@@ -503,6 +503,9 @@ void Tracker::ApplyUwb(const UwbRanging& r, std::vector<TrackEstimate>* changes)
     auto nis = track.filter.RangesNis(anchors_O, z, range_cov_for(track), range_order);
     return nis.ok() ? *nis : std::numeric_limits<double>::infinity();
   };
+  const auto camera_fresh_at = [&](const Track& track) {
+    return track.last_camera && t - *track.last_camera <= config_.tracking.camera_fresh;
+  };
   auto update = [&](Track& track) -> bool {
     if (config_.tracking.uwb_update == config::UwbUpdate::kClosedForm) {
       if (!fix) return false;
@@ -514,8 +517,7 @@ void Tracker::ApplyUwb(const UwbRanging& r, std::vector<TrackEstimate>* changes)
       auto res = track.filter.UpdatePosition(g.mean, g.cov, std::numeric_limits<double>::infinity());
       return res.ok() && res->applied;
     }
-    const bool camera_fresh =
-        track.last_camera && t - *track.last_camera <= config_.tracking.camera_fresh;
+    const bool camera_fresh = camera_fresh_at(track);
     const Eigen::MatrixXd R = range_cov_for(track);
     const bool reweigh = camera_fresh || config_.tracking.imm_reweigh_on_uwb_alone;
     const double inf = std::numeric_limits<double>::infinity();
@@ -594,14 +596,50 @@ void Tracker::ApplyUwb(const UwbRanging& r, std::vector<TrackEstimate>* changes)
     track.uwb_fix = s;
   };
 
-  const auto camera_fresh_at = [&](const Track& track) {
-    return track.last_camera && t - *track.last_camera <= config_.tracking.camera_fresh;
-  };
   // Identity evidence against the operator: a face or body score measured
   // and below its threshold.
   const auto known_other = [&](const Track& track) {
     return (track.face_score > -0.5 && track.face_score < config_.tracking.face_match_threshold) ||
            (track.body_score > -0.5 && track.body_score < config_.tracking.body_match_threshold);
+  };
+
+  // The track other than the operator's that agrees best with the ranges
+  // among those `eligible` accepts (0: none within the gate).
+  const auto best_agreeing = [&](const auto& eligible) {
+    uint64_t best_id = 0;
+    double best_nis = gate;
+    for (auto& [id, track] : state_.tracks) {
+      if (id == state_.operator_track || !eligible(track)) continue;
+      const double nis = nis_of(track);
+      if (nis <= best_nis) {
+        best_nis = nis;
+        best_id = id;
+      }
+    }
+    return best_id;
+  };
+  // One more cycle in favour of moving the operator to `id`; true once there
+  // have been kSwitchCycles in a row.
+  const auto switch_cycle = [&](uint64_t id) {
+    if (state_.switch_candidate == id) {
+      ++state_.switch_count;
+    } else {
+      state_.switch_candidate = id;
+      state_.switch_count = 1;
+    }
+    return state_.switch_count >= kSwitchCycles;
+  };
+  const auto no_switch = [&] {
+    state_.switch_candidate = 0;
+    state_.switch_count = 0;
+  };
+  const auto apply = [&](Track& track) {
+    record_source(track);
+    if (update(track)) {
+      ++state_.counters.uwb_updates;
+      track.last_uwb = t;
+      changes->push_back(ToEstimate(track, pose));
+    }
   };
 
   // 1. The operator's track, if UWB agrees with it.
@@ -612,92 +650,38 @@ void Tracker::ApplyUwb(const UwbRanging& r, std::vector<TrackEstimate>* changes)
     // also agrees with the ranges is the tag's side (the camera resolves the
     // mirror, the front/back rule): after kSwitchCycles cycles the
     // operator moves to it, unless its face or body says it is someone else.
-    if (!camera_fresh_at(op->second) && anchors.size() == 2) {
-      uint64_t seen_id = 0;
-      double seen_nis = gate;
-      for (auto& [id, track] : state_.tracks) {
-        if (id == state_.operator_track || !camera_fresh_at(track) || known_other(track) ||
-            track.status == TrackEstimate::Status::kTentative) {
-          continue;
-        }
-        const double nis = nis_of(track);
-        if (nis <= seen_nis) {
-          seen_nis = nis;
-          seen_id = id;
-        }
-      }
-      if (seen_id != 0) {
-        if (state_.switch_candidate == seen_id) {
-          ++state_.switch_count;
-        } else {
-          state_.switch_candidate = seen_id;
-          state_.switch_count = 1;
-        }
-        if (state_.switch_count >= kSwitchCycles) {
-          SetOperatorTrack(seen_id, absl::StrCat("the camera sees ", TrackLabel(seen_id),
-                                                 " where the UWB ranges also agree (the mirror "
-                                                 "resolved) for ",
-                                                 kSwitchCycles, " cycles"));
-          Track& track = state_.tracks[seen_id];
-          record_source(track);
-          if (update(track)) {
-            ++state_.counters.uwb_updates;
-            track.last_uwb = t;
-            changes->push_back(ToEstimate(track, pose));
-          }
-          return;
-        }
-      } else {
-        state_.switch_candidate = 0;
-        state_.switch_count = 0;
-      }
-    } else {
-      state_.switch_candidate = 0;
-      state_.switch_count = 0;
+    const uint64_t seen_id =
+        camera_fresh_at(op->second) || anchors.size() != 2
+            ? 0
+            : best_agreeing([&](const Track& track) {
+                return camera_fresh_at(track) && !known_other(track) &&
+                       track.status != TrackEstimate::Status::kTentative;
+              });
+    if (seen_id == 0) {
+      no_switch();
+    } else if (switch_cycle(seen_id)) {
+      SetOperatorTrack(seen_id, absl::StrCat("the camera sees ", TrackLabel(seen_id),
+                                             " where the UWB ranges also agree (the mirror "
+                                             "resolved) for ",
+                                             kSwitchCycles, " cycles"));
+      apply(state_.tracks[seen_id]);
+      return;
     }
-    record_source(op->second);
-    if (update(op->second)) {
-      ++state_.counters.uwb_updates;
-      op->second.last_uwb = t;
-      changes->push_back(ToEstimate(op->second, pose));
-    }
+    apply(op->second);
     return;
   }
   // 2. Another track that agrees: the tag may have moved with that person.
-  uint64_t best_id = 0;
-  double best_nis = gate;
-  for (auto& [id, track] : state_.tracks) {
-    if (id == state_.operator_track) continue;
-    const double nis = nis_of(track);
-    if (nis <= best_nis) {
-      best_nis = nis;
-      best_id = id;
-    }
-  }
+  const uint64_t best_id = best_agreeing([](const Track&) { return true; });
   const bool have_operator = op != state_.tracks.end();
   if (best_id != 0) {
     if (!have_operator) {
       SetOperatorTrack(best_id, absl::StrCat("UWB tag matches ", TrackLabel(best_id)));
-    } else {
-      if (state_.switch_candidate == best_id) {
-        ++state_.switch_count;
-      } else {
-        state_.switch_candidate = best_id;
-        state_.switch_count = 1;
-      }
-      if (state_.switch_count >= kSwitchCycles) {
-        SetOperatorTrack(best_id, absl::StrCat("UWB tag consistent with ", TrackLabel(best_id),
-                                               " for ", kSwitchCycles, " cycles"));
-      }
+    } else if (switch_cycle(best_id)) {
+      SetOperatorTrack(best_id, absl::StrCat("UWB tag consistent with ", TrackLabel(best_id),
+                                             " for ", kSwitchCycles, " cycles"));
     }
     if (state_.operator_track == best_id) {
-      Track& track = state_.tracks[best_id];
-      record_source(track);
-      if (update(track)) {
-        ++state_.counters.uwb_updates;
-        track.last_uwb = t;
-        changes->push_back(ToEstimate(track, pose));
-      }
+      apply(state_.tracks[best_id]);
       return;
     }
   }
