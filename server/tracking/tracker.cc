@@ -489,6 +489,13 @@ void Tracker::ApplyUwb(const UwbRanging& r, std::vector<TrackEstimate>* changes)
   const RangeOrder range_order = config_.tracking.range_update_second_order
                                      ? RangeOrder::kSecond
                                      : RangeOrder::kFirst;
+  // The two-anchor layout's mirror line in O at this cycle.
+  std::optional<AnchorLine> anchor_line;
+  if (anchors.size() == 2) {
+    const Eigen::Vector2d a0 = pose.ToO(anchors[0].p_RA), a1 = pose.ToO(anchors[1].p_RA);
+    const Eigen::Vector2d along = (a0 - a1).normalized();
+    anchor_line = AnchorLine{0.5 * (a0 + a1), Eigen::Vector2d(-along.y(), along.x())};
+  }
   auto nis_of = [&](const Track& track) -> double {
     if (config_.tracking.uwb_update == config::UwbUpdate::kClosedForm) {
       if (!fix) return std::numeric_limits<double>::infinity();
@@ -521,57 +528,18 @@ void Tracker::ApplyUwb(const UwbRanging& r, std::vector<TrackEstimate>* changes)
     const Eigen::MatrixXd R = range_cov_for(track);
     const bool reweigh = camera_fresh || config_.tracking.imm_reweigh_on_uwb_alone;
     const double inf = std::numeric_limits<double>::infinity();
-    // The mirror hypothesis (tracker.h): two ranges cannot tell the side of
-    // the anchors' line, so near it, outside the view, the track carries its
-    // mirror image as a second filter, and the ranges' likelihoods over the
-    // following cycles decide which one moves as a person does.
-    const bool two_ranges = anchors.size() == 2 && usable.size() == 2;
-    const Eigen::Vector2d mid = 0.5 * (pose.ToO(anchors[0].p_RA) + pose.ToO(anchors[1].p_RA));
-    const Eigen::Vector2d along = (pose.ToO(anchors[0].p_RA) - pose.ToO(anchors[1].p_RA)).normalized();
-    const Eigen::Vector2d normal(-along.y(), along.x());
-    if (config_.tracking.mirror_hypothesis && two_ranges && !camera_fresh && !track.mirror) {
-      const double side = normal.dot(track.filter.position() - mid);
-      const double sigma = std::sqrt(normal.dot(track.filter.position_cov() * normal));
-      // Probability mass of the prediction beyond the line.
-      const double beyond = 0.5 * std::erfc(std::abs(side) / (sigma * std::sqrt(2.0)));
-      if (beyond > config_.tracking.mirror_split_probability) {
-        track.mirror = track.filter.Reflected(mid, normal);
-        track.mirror_weight = beyond;
-        ++state_.counters.mirror_splits;
-      }
+    // Outside the view, beside the robot: take on the mirror hypothesis.
+    if (config_.tracking.mirror_hypothesis && anchor_line && usable.size() == 2 &&
+        !camera_fresh && !track.mirror) {
+      MaybeSplitMirror(*anchor_line, &track);
     }
     auto res = track.filter.UpdateRanges(anchors_O, z, R, inf, reweigh, range_order);
     if (!res.ok() || !res->applied) return false;
     if (track.mirror) {
       auto mirror_res = track.mirror->UpdateRanges(anchors_O, z, R, inf, reweigh, range_order);
-      if (!mirror_res.ok() || !mirror_res->applied) {
-        track.mirror.reset();
-        return true;
-      }
-      // w' = w L_m / (w L_m + (1 - w) L), in logs.
-      const double a = std::log(1.0 - track.mirror_weight) + res->log_likelihood;
-      const double b = std::log(track.mirror_weight) + mirror_res->log_likelihood;
-      track.mirror_weight = 1.0 / (1.0 + std::exp(a - b));
-      if (!std::isfinite(track.mirror_weight)) {
-        track.mirror.reset();
-        return true;
-      }
-      if (track.mirror_weight > 0.5) {
-        std::swap(track.filter, *track.mirror);
-        track.mirror_weight = 1.0 - track.mirror_weight;
-        ++state_.counters.mirror_swaps;
-      }
-      // Drop the mirror once it is unlikely, or once both hypotheses are on
-      // the same side and overlap (it crossed the line too).
-      const Eigen::Vector2d d = track.mirror->position() - track.filter.position();
-      const double overlap = d.dot((track.filter.position_cov() + track.mirror->position_cov())
-                                       .ldlt()
-                                       .solve(d));
-      const bool same_side = normal.dot(track.filter.position() - mid) *
-                                 normal.dot(track.mirror->position() - mid) >
-                             0.0;
-      if (track.mirror_weight < config_.tracking.mirror_drop_probability ||
-          (same_side && overlap < 4.0)) {
+      if (mirror_res.ok() && mirror_res->applied && anchor_line) {
+        WeighMirror(*anchor_line, res->log_likelihood, mirror_res->log_likelihood, &track);
+      } else {
         track.mirror.reset();
       }
     }
@@ -810,6 +778,52 @@ void Tracker::UpdateFollower(absl::Time t) {
     state_.follower_reason = state_.pending_reason;
   }
   state_.pending_reason.clear();
+}
+
+// The mirror hypothesis (decisions/0011): two ranges cannot tell the side
+// of the anchors' line, so near it the track carries its mirror image as a
+// second filter, and the ranges' likelihoods over the following cycles decide
+// which one moves as a person does.
+void Tracker::MaybeSplitMirror(const AnchorLine& line, Track* track) {
+  const Eigen::Vector2d& n = line.normal;
+  const double side = n.dot(track->filter.position() - line.point);
+  const double sigma = std::sqrt(n.dot(track->filter.position_cov() * n));
+  // Probability mass of the prediction beyond the line.
+  const double beyond = 0.5 * std::erfc(std::abs(side) / (sigma * std::sqrt(2.0)));
+  if (beyond > config_.tracking.mirror_split_probability) {
+    track->mirror = track->filter.Reflected(line.point, n);
+    track->mirror_weight = beyond;
+    ++state_.counters.mirror_splits;
+  }
+}
+
+void Tracker::WeighMirror(const AnchorLine& line, double log_l, double mirror_log_l,
+                          Track* track) {
+  // w' = w L_m / (w L_m + (1 - w) L), in logs.
+  const double a = std::log(1.0 - track->mirror_weight) + log_l;
+  const double b = std::log(track->mirror_weight) + mirror_log_l;
+  track->mirror_weight = 1.0 / (1.0 + std::exp(a - b));
+  if (!std::isfinite(track->mirror_weight)) {
+    track->mirror.reset();
+    return;
+  }
+  if (track->mirror_weight > 0.5) {
+    std::swap(track->filter, *track->mirror);
+    track->mirror_weight = 1.0 - track->mirror_weight;
+    ++state_.counters.mirror_swaps;
+  }
+  // Drop the mirror once it is unlikely, or once both hypotheses are on the
+  // same side and overlap (it crossed the line too).
+  const Eigen::Vector2d d = track->mirror->position() - track->filter.position();
+  const double overlap =
+      d.dot((track->filter.position_cov() + track->mirror->position_cov()).ldlt().solve(d));
+  const bool same_side = line.normal.dot(track->filter.position() - line.point) *
+                             line.normal.dot(track->mirror->position() - line.point) >
+                         0.0;
+  if (track->mirror_weight < config_.tracking.mirror_drop_probability ||
+      (same_side && overlap < 4.0)) {
+    track->mirror.reset();
+  }
 }
 
 Eigen::Matrix2d Tracker::PublishedPositionCov(const Track& track) {

@@ -166,6 +166,16 @@ class Tracker {
   // The track's position covariance in O as published: with a mirror
   // hypothesis, the second moment about the likelier mean.
   static Eigen::Matrix2d PublishedPositionCov(const Track& track);
+  // The two anchors' line in O (a point on it, its unit normal).
+  struct AnchorLine {
+    Eigen::Vector2d point, normal;
+  };
+  // The mirror hypothesis (TrackingConfig::mirror_hypothesis): take it on when
+  // enough of the track's position lies beyond the line; after a range update
+  // of both, reweigh them by their log-likelihoods, publish the likelier, and
+  // drop the mirror when it is unlikely or both are on one side.
+  void MaybeSplitMirror(const AnchorLine& line, Track* track);
+  void WeighMirror(const AnchorLine& line, double log_l, double mirror_log_l, Track* track);
   RobotPose PoseAt(absl::Time t) const;
   double OperatorSimilarity(const std::vector<float>& e,
                             const std::vector<std::vector<float>>& templates) const;
