@@ -74,6 +74,11 @@ struct FusionConfig {
   double gate_probability = 0.99;
   // A camera fix older than this relative to the UWB fix is not paired.
   absl::Duration max_pairing_gap = absl::Milliseconds(20);
+  // Fuse the camera fix with the UWB ranges linearised at the fused position
+  // (models::FuseRanges, decisions/0012) instead of with the closed-form fix
+  // and its covariance linearised at the fix (the paper's eq. 24-25,
+  // models::Fuse). The pairing and the front/back choice are the same.
+  bool ranges_at_fused = true;
 };
 
 // The UWB board's serial port (source: serial).

@@ -65,6 +65,7 @@ TEST(ConfigTest, DefaultsAreThePapers) {
   EXPECT_DOUBLE_EQ(c.camera.sigma_col_px, 3.0);
   EXPECT_TRUE(c.camera.X_RC.isApprox(models::CameraConfig::DefaultCameraPose()));
   EXPECT_DOUBLE_EQ(c.fusion.gate_probability, 0.99);
+  EXPECT_TRUE(c.fusion.ranges_at_fused);
   EXPECT_EQ(c.service.listen, "127.0.0.1:50051");
   EXPECT_EQ(c.database, "");
 }
@@ -338,6 +339,7 @@ TEST(ConfigTest, FusionSimulatorServiceValuesRoundTrip) {
 fusion:
   gate_probability: 0.95
   max_pairing_gap_ms: 80
+  ranges_at_fused: false
 simulator:
   seed: 18446744073709551615
   scenario: crossing
@@ -358,6 +360,7 @@ service:
   ASSERT_TRUE(c.ok()) << c.status();
   EXPECT_DOUBLE_EQ(c->fusion.gate_probability, 0.95);
   EXPECT_EQ(c->fusion.max_pairing_gap, absl::Milliseconds(80));
+  EXPECT_FALSE(c->fusion.ranges_at_fused);
   EXPECT_EQ(c->simulator.seed, 18446744073709551615ull);
   EXPECT_EQ(c->simulator.scenario, "crossing");
   EXPECT_DOUBLE_EQ(c->simulator.uwb_rate_hz, 100);

@@ -224,8 +224,19 @@ PipelineOutput Pipeline::ProcessUwb(const UwbRanging& r) {
       ++fusion_rejections_;
     }
     if (fuse) {
-      const models::Gaussian2 pair[] = {uwb, frame->people[best_person]};
-      auto fused = models::Fuse(pair);
+      absl::StatusOr<models::Gaussian2> fused;
+      if (config_.fusion.ranges_at_fused) {
+        std::vector<models::RangeObservation> observations;
+        for (size_t i = 0; i < anchors.size(); ++i) {
+          if (ranges[i].dropped) continue;
+          observations.push_back({anchors[i].p_RA, ranges[i].range_m, ranges[i].sigma_m});
+        }
+        fused = models::FuseRanges(frame->people[best_person], observations,
+                                   anchors.size() == 2 ? config_.uwb.baseline_sigma_m : 0.0);
+      } else {
+        const models::Gaussian2 pair[] = {uwb, frame->people[best_person]};
+        fused = models::Fuse(pair);
+      }
       if (fused.ok()) {
         e.position = *fused;
         cam_source.used = true;

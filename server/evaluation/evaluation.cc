@@ -571,8 +571,18 @@ absl::StatusOr<ScenarioResult> RunScenario(const config::TetherConfig& base,
   ASSIGN_OR_RETURN(std::unique_ptr<sim::Simulator> sim,
                    sim::Simulator::Create(config, start, sim_options));
 
-  Pipeline pipeline(config);
-  pipeline.SetTarget(kOperatorName, {sim->BodyIdentity(kOperatorId)});
+  // The paper's per-frame fusion (eq. 24-25) is the reference the targets are
+  // defined against; the same pipeline with the ranges linearised at the
+  // fused position is scored beside it (decisions/0012).
+  config::TetherConfig paper_config = config;
+  paper_config.fusion.ranges_at_fused = false;
+  config::TetherConfig ranges_config = config;
+  ranges_config.fusion.ranges_at_fused = true;
+  Pipeline pipeline(paper_config);
+  Pipeline pipeline_ranges(ranges_config);
+  for (Pipeline* p : {&pipeline, &pipeline_ranges}) {
+    p->SetTarget(kOperatorName, {sim->BodyIdentity(kOperatorId)});
+  }
   OrderedQueue queue(absl::Seconds(config.simulator.camera_latency_s) + kReorderMargin);
 
   std::array<config::TetherConfig, 2> tracker_configs = {config, config};
@@ -594,6 +604,7 @@ absl::StatusOr<ScenarioResult> RunScenario(const config::TetherConfig& base,
   SensorAccumulator uwb_alone, uwb_alone_los, camera_alone;
   std::vector<VisibilitySample> visibility;
   std::vector<Output> pipeline_outputs;
+  std::vector<Output> pipeline_ranges_outputs;
   std::array<std::vector<Output>, 2> tracker_outputs;
   std::array<std::vector<Output>, 2> tracker_revised;  // fixed-lag revisions
 
@@ -601,6 +612,8 @@ absl::StatusOr<ScenarioResult> RunScenario(const config::TetherConfig& base,
     for (const Measurement& m : *ready) {
       PipelineOutput out = pipeline.Process(m);
       if (out.target) pipeline_outputs.push_back({now, std::move(*out.target)});
+      PipelineOutput out_ranges = pipeline_ranges.Process(m);
+      if (out_ranges.target) pipeline_ranges_outputs.push_back({now, std::move(*out_ranges.target)});
     }
     ready->clear();
   };
@@ -669,6 +682,11 @@ absl::StatusOr<ScenarioResult> RunScenario(const config::TetherConfig& base,
       ScoreEstimator(*sim, pipeline_outputs, visibility, options.trace, options.scenario, "per_frame");
   const std::vector<absl::Time> paired = ScorePaired(*sim, pipeline_outputs, &result.per_frame);
   result.per_frame.late_measurements = queue.late();
+  {
+    PerFrameResult ranges_at_fused;
+    ScorePaired(*sim, pipeline_ranges_outputs, &ranges_at_fused);
+    result.per_frame.fused_ranges_at_fused = ranges_at_fused.fused;
+  }
 
   for (int v = 0; v < 2; ++v) {
     TrackerResult& tr = result.trackers[v];
@@ -800,6 +818,8 @@ std::string ScenarioJson(const ScenarioResult& r) {
   WriteRmse(w, pf.uwb_source);
   w.Key("camera");
   WriteRmse(w, pf.camera_source);
+  w.Key("fused_ranges_at_fused");
+  WriteRmse(w, pf.fused_ranges_at_fused);
   w.Key("mean_pairing_gap_s").Number(pf.mean_pairing_gap_s);
   w.EndObject();
   w.Key("late_measurements").Int(static_cast<int64_t>(pf.late_measurements));
@@ -913,15 +933,16 @@ std::string MarkdownReport(const std::vector<ScenarioResult>& results, const std
                   "| Scenario | UWB only (oracle side) | n | UWB only, line of sight | n | "
                   "Camera only (oracle association) | n | "
                   "Per-frame fused | UWB at the pairs | Camera at the pairs | pairs | "
-                  "fusion beats both sensors |\n");
-  absl::StrAppend(&md, "|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+                  "fusion beats both sensors | Per-frame fused, ranges at the fused point |\n");
+  absl::StrAppend(&md, "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
   for (const ScenarioResult& r : results) {
     const PerFrameResult& pf = r.per_frame;
     absl::StrAppend(&md, "| `", r.scenario, "` | ", RmseCell(r.uwb_only), " | ", r.uwb_only.n,
                     " | ", RmseCell(r.uwb_only_los), " | ", r.uwb_only_los.n, " | ",
                     RmseCell(r.camera_only), " | ", r.camera_only.n, " | ", RmseCell(pf.fused),
                     " | ", RmseCell(pf.uwb_source), " | ", RmseCell(pf.camera_source), " | ",
-                    pf.fused.n, " | ", Verdict(r.targets.fusion_beats_sensors), " |\n");
+                    pf.fused.n, " | ", Verdict(r.targets.fusion_beats_sensors), " | ",
+                    RmseCell(pf.fused_ranges_at_fused), " |\n");
   }
 
   // ---- Sensor models' consistency.
@@ -1135,7 +1156,14 @@ RMSE per axis is `sqrt(mean(e_x^2))`, `sqrt(mean(e_y^2))`; the total is
   error, so the fused estimate (scored at the UWB time, where the camera fix's
   age is part of its error) has to beat a slightly flattered camera. "Fusion
   beats both sensors" requires the fused RMSE to be below both sources' RMSE on
-  x and on y.
+  x and on y. The pipeline scored here is the paper's whatever
+  `fusion.ranges_at_fused` says: the targets are defined against it.
+- **Per-frame fused, ranges at the fused point**: the same pipeline with
+  `fusion.ranges_at_fused` (the default in `tetherd`): the camera fix fused
+  with the two UWB ranges linearised at the fused position
+  (`models::FuseRanges`) instead of with the closed-form fix and its
+  covariance linearised at the fix (decisions/0012), scored on its own
+  paired instants. Informational: no target uses it.
 - **Tracker, all outputs**: every published estimate with a position,
   including re-published ones after a late camera frame re-ran the history.
 - **Tracker at the pairs**: for each per-frame paired instant, the tracker

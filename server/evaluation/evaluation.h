@@ -235,6 +235,9 @@ struct PerFrameResult {
   Rmse fused;
   Rmse uwb_source;     // the UWB fix of the pair (mirror chosen by the pairing)
   Rmse camera_source;  // the camera fix of the pair, at its own capture time
+  // The same pipeline fusing the camera fix with the UWB ranges linearised at
+  // the fused position (fusion.ranges_at_fused), on its own paired instants.
+  Rmse fused_ranges_at_fused;
   double mean_pairing_gap_s = std::numeric_limits<double>::quiet_NaN();  // |t_uwb - t_camera|
   uint64_t late_measurements = 0;  // the reorder queue's late count
 };

@@ -7,7 +7,10 @@
 
 #include "server/models/fusion.h"
 
+#include <cmath>
+
 #include "Eigen/Cholesky"
+#include "Eigen/Dense"
 #include "absl/strings/str_cat.h"
 
 namespace tether::models {
@@ -47,6 +50,98 @@ absl::StatusOr<Gaussian2> Fuse(absl::Span<const Gaussian2> estimates) {
   if (!fused.mean.allFinite() || !fused.cov.allFinite()) {
     return absl::InvalidArgumentError("fused estimate is not finite");
   }
+  return fused;
+}
+
+absl::StatusOr<Gaussian2> FuseRanges(const Gaussian2& prior,
+                                     absl::Span<const RangeObservation> ranges,
+                                     double baseline_sigma_m) {
+  if (ranges.empty()) return absl::InvalidArgumentError("range fusion needs at least one range");
+  if (!prior.mean.allFinite()) return absl::InvalidArgumentError("prior: mean is not finite");
+  if (absl::Status s = ValidateCovariance(prior.cov, /*require_pd=*/true); !s.ok()) {
+    return absl::InvalidArgumentError(absl::StrCat("prior: ", s.message()));
+  }
+  const Eigen::LLT<Eigen::Matrix2d> prior_llt(0.5 * (prior.cov + prior.cov.transpose()));
+  if (prior_llt.info() != Eigen::Success) {
+    return absl::InvalidArgumentError("prior: covariance has no Cholesky factor");
+  }
+  const Eigen::Matrix2d prior_information = prior_llt.solve(Eigen::Matrix2d::Identity());
+  const int n = static_cast<int>(ranges.size());
+  for (int i = 0; i < n; ++i) {
+    const RangeObservation& r = ranges[i];
+    if (!r.anchor.allFinite() || !std::isfinite(r.range_m) || !std::isfinite(r.sigma_m)) {
+      return absl::InvalidArgumentError(absl::StrCat("range ", i, ": not finite"));
+    }
+    if (!(r.sigma_m > 0.0)) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("range ", i, ": sigma must be positive, got ", r.sigma_m));
+    }
+  }
+  if (!std::isfinite(baseline_sigma_m) || baseline_sigma_m < 0.0) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("baseline sigma must be finite and >= 0, got ", baseline_sigma_m));
+  }
+  const bool with_baseline = n == 2 && baseline_sigma_m > 0.0 &&
+                             (ranges[1].anchor - ranges[0].anchor).norm() > 0.0;
+
+  // Gauss-Newton from the prior's mean: its bearing is the one the ranges
+  // should be linearised at when the prior is the camera's.
+  Eigen::Vector2d p = prior.mean;
+  Eigen::Matrix2d information = prior_information;
+  constexpr int kMaxIterations = 10;
+  constexpr double kStepTolerance = 1e-7;  // [m]
+  for (int iteration = 0; iteration < kMaxIterations; ++iteration) {
+    Eigen::MatrixXd H(n, 2);
+    Eigen::VectorXd residual(n);
+    Eigen::VectorXd baseline_row = Eigen::VectorXd::Zero(n);
+    for (int i = 0; i < n; ++i) {
+      const Eigen::Vector2d delta = p - ranges[i].anchor;
+      const double distance = delta.norm();
+      if (!(distance > 1e-9)) {
+        return absl::InvalidArgumentError(
+            absl::StrCat("range fusion: iterate on anchor ", i, ", range undefined"));
+      }
+      H.row(i) = (delta / distance).transpose();
+      residual(i) = ranges[i].range_m - distance;
+    }
+    Eigen::MatrixXd R = Eigen::MatrixXd::Zero(n, n);
+    for (int i = 0; i < n; ++i) R(i, i) = ranges[i].sigma_m * ranges[i].sigma_m;
+    if (with_baseline) {
+      // Spacing d3 + e: anchor 0 moves by -u e/2, anchor 1 by +u e/2, so the
+      // ranges change by +H_0 u e/2 and -H_1 u e/2.
+      const Eigen::Vector2d u = (ranges[1].anchor - ranges[0].anchor).normalized();
+      baseline_row(0) = 0.5 * H.row(0).dot(u);
+      baseline_row(1) = -0.5 * H.row(1).dot(u);
+      R += baseline_sigma_m * baseline_sigma_m * baseline_row * baseline_row.transpose();
+    }
+    const Eigen::LLT<Eigen::MatrixXd> r_llt(R);
+    if (r_llt.info() != Eigen::Success) {
+      return absl::InvalidArgumentError("range noise covariance is not positive definite");
+    }
+    const Eigen::MatrixXd Rinv_H = r_llt.solve(H);
+    information = prior_information + H.transpose() * Rinv_H;
+    information = 0.5 * (information + information.transpose());
+    // Normal equations of the linearised cost about p.
+    const Eigen::Vector2d gradient =
+        prior_information * (prior.mean - p) + Rinv_H.transpose() * residual;
+    const Eigen::LLT<Eigen::Matrix2d> llt(information);
+    if (llt.info() != Eigen::Success) {
+      return absl::InvalidArgumentError("fused information matrix is not positive definite");
+    }
+    const Eigen::Vector2d step = llt.solve(gradient);
+    p += step;
+    if (!p.allFinite()) return absl::InvalidArgumentError("range fusion diverged");
+    if (step.norm() < kStepTolerance) break;
+  }
+  const Eigen::LLT<Eigen::Matrix2d> llt(information);
+  if (llt.info() != Eigen::Success) {
+    return absl::InvalidArgumentError("fused information matrix is not positive definite");
+  }
+  Gaussian2 fused;
+  fused.mean = p;
+  const Eigen::Matrix2d cov = llt.solve(Eigen::Matrix2d::Identity());
+  fused.cov = 0.5 * (cov + cov.transpose());
+  if (!fused.cov.allFinite()) return absl::InvalidArgumentError("fused estimate is not finite");
   return fused;
 }
 

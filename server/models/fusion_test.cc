@@ -1,6 +1,7 @@
 #include "server/models/fusion.h"
 
 #include <cmath>
+#include <iostream>
 #include <limits>
 #include <random>
 #include <vector>
@@ -206,6 +207,191 @@ TEST(FuseTest, UwbAndCameraModelsFuseAsInFigure12) {
     EXPECT_LT(fused->cov(i, i), c->ground_R.cov(i, i));
   }
   EXPECT_TRUE(fused->mean.isApprox(truth, 1e-9));
+}
+
+// ---------------------------------------------------------------- FuseRanges
+
+// A camera-like prior at `mean`: sigma_radial along the line of sight from the
+// origin, sigma_tangential across it.
+Gaussian2 CameraPriorAt(const Eigen::Vector2d& mean, double sigma_radial, double sigma_tangential) {
+  const Eigen::Vector2d u = mean.normalized();
+  const Eigen::Vector2d v(-u.y(), u.x());
+  Gaussian2 g;
+  g.mean = mean;
+  g.cov = sigma_radial * sigma_radial * u * u.transpose() +
+          sigma_tangential * sigma_tangential * v * v.transpose();
+  return g;
+}
+
+std::vector<RangeObservation> RangesTo(const UwbConfig& uwb, const Eigen::Vector2d& p,
+                                       const std::vector<double>& noise, double sigma) {
+  std::vector<RangeObservation> out;
+  for (size_t i = 0; i < uwb.anchors.size(); ++i) {
+    out.push_back({uwb.anchors[i].p_RA, (p - uwb.anchors[i].p_RA).norm() + noise[i], sigma});
+  }
+  return out;
+}
+
+// The cost FuseRanges minimises, with R = diag(sigma_i^2) (no baseline term).
+double RangeFusionCost(const Gaussian2& prior, const std::vector<RangeObservation>& ranges,
+                       const Eigen::Vector2d& p) {
+  const Eigen::Vector2d d = p - prior.mean;
+  double cost = d.dot(prior.cov.ldlt().solve(d));
+  for (const RangeObservation& r : ranges) {
+    const double residual = r.range_m - (p - r.anchor).norm();
+    cost += residual * residual / (r.sigma_m * r.sigma_m);
+  }
+  return cost;
+}
+
+TEST(FuseRangesTest, IsTheStationaryPointWithTheGaussNewtonCovariance) {
+  const UwbConfig uwb = UwbConfig::PaperDefault();
+  const Gaussian2 prior = CameraPriorAt({3.9, 0.62}, 0.15, 0.02);
+  const std::vector<RangeObservation> ranges = RangesTo(uwb, {4.0, 0.5}, {0.04, -0.03}, 0.05);
+  auto fused = FuseRanges(prior, ranges);
+  ASSERT_TRUE(fused.ok()) << fused.status();
+  // Central differences of the cost vanish at the returned mean.
+  const double h = 1e-6;
+  for (int i = 0; i < 2; ++i) {
+    Eigen::Vector2d step = Eigen::Vector2d::Zero();
+    step(i) = h;
+    const double gradient = (RangeFusionCost(prior, ranges, fused->mean + step) -
+                             RangeFusionCost(prior, ranges, fused->mean - step)) /
+                            (2 * h);
+    EXPECT_NEAR(gradient, 0.0, 1e-4) << "axis " << i;
+  }
+  // Covariance: (C^-1 + H^T R^-1 H)^-1 with H by central differences of |p - a_i|.
+  Eigen::Matrix2d information = prior.cov.inverse();
+  for (const RangeObservation& r : ranges) {
+    Eigen::RowVector2d row;
+    for (int i = 0; i < 2; ++i) {
+      Eigen::Vector2d step = Eigen::Vector2d::Zero();
+      step(i) = h;
+      row(i) = ((fused->mean + step - r.anchor).norm() - (fused->mean - step - r.anchor).norm()) /
+               (2 * h);
+    }
+    information += row.transpose() * row / (r.sigma_m * r.sigma_m);
+  }
+  EXPECT_TRUE(fused->cov.isApprox(information.inverse(), 1e-6)) << fused->cov;
+  EXPECT_TRUE(IsSymmetricPsd<2>(fused->cov));
+}
+
+TEST(FuseRangesTest, AgreeingExactInputsGiveTheTruthAndShrinkBothAxes) {
+  const UwbConfig uwb = UwbConfig::PaperDefault();
+  const Eigen::Vector2d truth(4.0, 0.0);
+  const Gaussian2 prior = CameraPriorAt(truth, 0.15, 0.02);
+  auto fused = FuseRanges(prior, RangesTo(uwb, truth, {0.0, 0.0}, 0.05), uwb.baseline_sigma_m);
+  ASSERT_TRUE(fused.ok()) << fused.status();
+  EXPECT_TRUE(fused->mean.isApprox(truth, 1e-9)) << fused->mean.transpose();
+  EXPECT_LT(fused->cov(0, 0), 0.05 * 0.05);       // range from the UWB
+  EXPECT_LT(fused->cov(1, 1), prior.cov(1, 1));  // bearing from the camera, a little better
+}
+
+TEST(FuseRangesTest, BaselineUncertaintyOnlyWidens) {
+  const UwbConfig uwb = UwbConfig::PaperDefault();
+  // Agreeing inputs: both converge to the same point, so the covariances are
+  // linearised at the same place and differ by the spacing's term alone.
+  const Gaussian2 prior = CameraPriorAt({2.05, 1.45}, 0.10, 0.02);
+  const auto ranges = RangesTo(uwb, {2.05, 1.45}, {0.0, 0.0}, 0.05);
+  auto without = FuseRanges(prior, ranges, 0.0);
+  auto with = FuseRanges(prior, ranges, 0.05);
+  ASSERT_TRUE(without.ok() && with.ok());
+  EXPECT_GT(MinEigenvalue<2>(with->cov - without->cov), -1e-15);
+  EXPECT_GT((with->cov - without->cov).trace(), 1e-7);
+  // With more than two ranges the spacing of a pair means nothing: ignored.
+  auto three = ranges;
+  three.push_back({Eigen::Vector2d(-0.3, 0.0), (Eigen::Vector2d(2.05, 1.45) -
+                                                Eigen::Vector2d(-0.3, 0.0)).norm(), 0.05});
+  auto three_without = FuseRanges(prior, three, 0.0);
+  auto three_with = FuseRanges(prior, three, 0.05);
+  ASSERT_TRUE(three_without.ok() && three_with.ok());
+  EXPECT_TRUE(three_with->cov.isApprox(three_without->cov, 1e-12));
+}
+
+// Monte Carlo of the per-frame pair (decisions/0012): the tag ahead and to the
+// side, the camera's fix precise across its ray and poor along it, the ranges
+// noisy. Fusing the ranges at the fused point is consistent (NEES chi-square
+// with 2 dof) and more accurate than fusing the closed-form fix, whose
+// covariance is linearised at the fix: its lateral error tilts the fix's
+// precise axis, and the camera's poor range lets that tilt move the result.
+TEST(FuseRangesTest, MonteCarloIsConsistentAndBeatsFusingTheClosedFormFix) {
+  const UwbConfig uwb = UwbConfig::PaperDefault();
+  const Eigen::Vector2d truth(4.0, 0.8);
+  const double sigma_range = 0.05;
+  const Gaussian2 camera_model = CameraPriorAt(truth, 0.15, 0.02);
+  const Eigen::Matrix2d L = camera_model.cov.llt().matrixL();
+  std::mt19937_64 rng(kSeed + 7);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  const double k2 = ChiSquare2Quantile(0.95);
+  const int samples = 20000;
+  int inside = 0;
+  double nees_sum = 0.0;
+  Eigen::Vector2d sse_ranges = Eigen::Vector2d::Zero(), sse_fix = Eigen::Vector2d::Zero();
+  for (int i = 0; i < samples; ++i) {
+    Gaussian2 camera = camera_model;
+    camera.mean = truth + L * Eigen::Vector2d(n01(rng), n01(rng));
+    const auto ranges =
+        RangesTo(uwb, truth, {sigma_range * n01(rng), sigma_range * n01(rng)}, sigma_range);
+    auto fused = FuseRanges(camera, ranges);
+    ASSERT_TRUE(fused.ok()) << fused.status();
+    const Eigen::Vector2d err = fused->mean - truth;
+    const double nees = err.dot(fused->cov.ldlt().solve(err));
+    nees_sum += nees;
+    if (nees <= k2) ++inside;
+    sse_ranges += err.cwiseAbs2();
+    auto fix = SolveTwoAnchors(uwb, ranges[0].range_m, ranges[1].range_m, sigma_range,
+                               sigma_range);
+    ASSERT_TRUE(fix.ok()) << fix.status();
+    auto paper = Fuse(std::vector<Gaussian2>{fix->front, camera});
+    ASSERT_TRUE(paper.ok());
+    sse_fix += (paper->mean - truth).cwiseAbs2();
+  }
+  const double coverage = static_cast<double>(inside) / samples;
+  // Binomial standard error of a 95 % coverage over 20000 samples: 0.0015.
+  EXPECT_NEAR(coverage, 0.95, 0.006);
+  EXPECT_NEAR(nees_sum / samples, 2.0, 0.1);
+  const Eigen::Vector2d rmse_ranges = (sse_ranges / samples).cwiseSqrt();
+  const Eigen::Vector2d rmse_fix = (sse_fix / samples).cwiseSqrt();
+  std::cout << "RMSE x/y ranges at the fused point " << rmse_ranges.transpose()
+            << ", closed-form fix " << rmse_fix.transpose() << "\n";
+  EXPECT_LT(rmse_ranges.norm(), 0.9 * rmse_fix.norm());
+  EXPECT_LT(rmse_ranges.x(), rmse_fix.x());
+  EXPECT_LT(rmse_ranges.y(), rmse_fix.y());
+}
+
+TEST(FuseRangesTest, ErrorsNameTheInput) {
+  const UwbConfig uwb = UwbConfig::PaperDefault();
+  const Gaussian2 prior = CameraPriorAt({3.0, 0.0}, 0.15, 0.02);
+  const auto ranges = RangesTo(uwb, {3.0, 0.0}, {0.0, 0.0}, 0.05);
+  auto none = FuseRanges(prior, {});
+  ASSERT_FALSE(none.ok());
+  EXPECT_THAT(none.status().message(), HasSubstr("at least one range"));
+
+  auto nan_range = ranges;
+  nan_range[1].range_m = std::numeric_limits<double>::quiet_NaN();
+  auto n = FuseRanges(prior, nan_range);
+  ASSERT_FALSE(n.ok());
+  EXPECT_THAT(n.status().message(), HasSubstr("range 1"));
+
+  auto zero_sigma = ranges;
+  zero_sigma[0].sigma_m = 0.0;
+  auto z = FuseRanges(prior, zero_sigma);
+  ASSERT_FALSE(z.ok());
+  EXPECT_THAT(z.status().message(), HasSubstr("sigma must be positive"));
+
+  Gaussian2 singular = prior;
+  singular.cov << 1.0, 1.0, 1.0, 1.0;
+  auto s = FuseRanges(singular, ranges);
+  ASSERT_FALSE(s.ok());
+  EXPECT_THAT(s.status().message(), HasSubstr("prior"));
+
+  EXPECT_FALSE(FuseRanges(prior, ranges, -0.01).ok());
+  // A prior centred on an anchor: the range has no direction there.
+  Gaussian2 on_anchor = prior;
+  on_anchor.mean = uwb.anchors[0].p_RA;
+  auto a = FuseRanges(on_anchor, ranges);
+  ASSERT_FALSE(a.ok());
+  EXPECT_THAT(a.status().message(), HasSubstr("anchor 0"));
 }
 
 // ---------------------------------------------------------------- Mahalanobis
