@@ -91,5 +91,25 @@ void BM_Fuse2(benchmark::State& state) {
 }
 BENCHMARK(BM_Fuse2);
 
+// The per-frame pipeline's default fusion: the camera fix with the two ranges
+// linearised at the fused point (Gauss-Newton, decisions/0012).
+void BM_FuseRanges2(benchmark::State& state) {
+  const UwbConfig uwb = UwbConfig::PaperDefault();
+  Gaussian2 cam;
+  cam.mean << 4.1, 0.0;
+  cam.cov << 0.0230, -0.0011, -0.0011, 0.0007;
+  const Eigen::Vector2d tag(4.0, 0.1);
+  std::vector<RangeObservation> ranges;
+  for (const UwbAnchor& a : uwb.anchors) {
+    ranges.push_back({a.p_RA, (tag - a.p_RA).norm() + 0.02, 0.05});
+  }
+  for (auto _ : state) {
+    auto fused = FuseRanges(cam, ranges, uwb.baseline_sigma_m);
+    benchmark::DoNotOptimize(fused);
+    cam.mean.x() += 1e-9;
+  }
+}
+BENCHMARK(BM_FuseRanges2);
+
 }  // namespace
 }  // namespace tether::models
