@@ -288,12 +288,10 @@ int Main(int argc, char** argv) {
     builder.AddChannelArgument(GRPC_ARG_KEEPALIVE_TIMEOUT_MS, ms(config.service.keepalive_timeout));
   }
   builder.RegisterService(&tracker);
-  tracker.AddPoseStreamQueues(&builder);
   std::unique_ptr<grpc::Server> server = builder.BuildAndStart();
   if (server == nullptr || port == 0) {
     return Fail(absl::StrCat("listen: cannot serve on ", config.service.listen));
   }
-  tracker.StartPoseStreams();
   server->GetHealthCheckService()->SetServingStatus(true);
   server->GetHealthCheckService()->SetServingStatus(v1::Tracker::service_full_name(), true);
   (*engine)->Start();
@@ -336,7 +334,6 @@ int Main(int argc, char** argv) {
   if (done_watcher.joinable()) done_watcher.join();
   if (gallery_watcher.joinable()) gallery_watcher.join();
   server->Wait();
-  tracker.StopPoseStreams();
   return 0;
 }
 

@@ -105,246 +105,57 @@ class ConflatingWriter : public grpc::ServerWriteReactor<Msg> {
   grpc::Status final_status_;  // written before finish_requested_ is set
 };
 
-// StreamTargetPose on a pose worker's completion queue. Everything here runs
-// on the worker's thread, so a stream's state needs no lock. Each stream has
-// one tag per kind of operation it can have outstanding (the call request, a
-// write, the finish, the call's end) and is deleted when the call has ended
-// and none of its operations is outstanding.
-class PoseStream {
+// StreamTargetPose: reads the service's ring of shared, serialised poses
+// through its own cursor (tracker_service.h). Owned by itself while gRPC uses
+// it (self_, released in OnDone) and by the stream lists' copies, so the
+// fan-out thread may still call MaybeWrite on a finished stream (a no-op).
+class PoseStream final : public ConflatingWriter<grpc::ByteBuffer> {
  public:
-  enum class Op { kRequest, kWrite, kFinish, kDone };
-  struct Tag {
-    PoseStream* stream;
-    Op op;
-  };
-
-  PoseStream(TrackerService* service, PoseWorker* worker) : service_(service), worker_(worker) {}
-
-  TrackerService* const service_;
-  PoseWorker* const worker_;
-  grpc::ServerContext ctx_;
-  grpc::ByteBuffer request_;
-  grpc::ServerAsyncWriter<grpc::ByteBuffer> writer_{&ctx_};
-  Tag request_tag_{this, Op::kRequest};
-  Tag write_tag_{this, Op::kWrite};
-  Tag finish_tag_{this, Op::kFinish};
-  Tag done_tag_{this, Op::kDone};
-
-  bool admitted_ = false;       // holds a stream slot (AdmitStream)
-  bool writing_ = false;        // a write is in flight
-  bool finish_wanted_ = false;  // Finish once the write in flight is done
-  bool finishing_ = false;      // Finish is in flight
-  bool done_ = false;           // the call is over (AsyncNotifyWhenDone)
-  grpc::Status final_status_;
-  absl::Duration min_period_;
-  bool include_sources_ = false;
-  uint64_t sent_ = 0;  // publication index of the newest pose written
-  absl::Time last_write_ = absl::InfinitePast();
-  std::shared_ptr<const EncodedPose> in_flight_msg_;
+  static std::shared_ptr<PoseStream> Create(TrackerService* service, absl::Duration min_period,
+                                            bool include_sources) {
+    std::shared_ptr<PoseStream> s(new PoseStream(service, min_period, include_sources));
+    s->self_ = s;
+    return s;
+  }
 
   bool rate_limited() const { return min_period_ > absl::ZeroDuration(); }
-};
 
-// One thread polling one completion queue: it accepts StreamTargetPose calls
-// (one request outstanding at a time), starts writes when the engine wakes it
-// with a new pose (an alarm on the queue) or the tick of rate-limited streams
-// comes, and takes every completion of its streams itself.
-struct PoseWorker {
-  explicit PoseWorker(TrackerService* s) : service(s) {}
-
-  TrackerService* const service;
-  std::unique_ptr<grpc::ServerCompletionQueue> cq;
-  std::thread thread;
-
-  // The engine's wake-up: at most one alarm set at a time.
-  absl::Mutex wake_mu;
-  bool wake_pending ABSL_GUARDED_BY(wake_mu) = false;
-  bool closed ABSL_GUARDED_BY(wake_mu) = false;  // the queue is shut down: no more alarms
-  grpc::Alarm alarm ABSL_GUARDED_BY(wake_mu);
-  int wake_tag = 0;  // its address is the wake-up's tag
-
-  // The worker thread's own.
-  std::vector<PoseStream*> streams;
-  int limited = 0;  // rate-limited streams among them
-
-  // From any thread.
-  void Wake() {
-    absl::MutexLock lock(&wake_mu);
-    if (closed || wake_pending) return;
-    wake_pending = true;
-    alarm.Set(cq.get(), gpr_time_0(GPR_CLOCK_MONOTONIC), &wake_tag);
+  void OnDone() override {
+    std::shared_ptr<PoseStream> self;
+    {
+      absl::MutexLock lock(&mu_);
+      self = std::move(self_);
+    }
+    service_->RemovePoseStream(this);
+    // `self` may be the last reference: nothing after this line.
   }
 
-  void Run() {
-    RequestCall();
-    // Rate-limited streams wait for their period; they are checked this
-    // often (and on every pose). The others need no tick.
-    constexpr absl::Duration kRateTick = absl::Milliseconds(5);
-    absl::Time last_tick = absl::InfinitePast();
-    uint64_t walked = 0;
-    for (;;) {
-      void* tag = nullptr;
-      bool ok = false;
-      const gpr_timespec deadline =
-          limited > 0 ? gpr_time_add(gpr_now(GPR_CLOCK_MONOTONIC),
-                                     gpr_time_from_millis(5, GPR_TIMESPAN))
-                      : gpr_inf_future(GPR_CLOCK_MONOTONIC);
-      const grpc::CompletionQueue::NextStatus status = cq->AsyncNext(&tag, &ok, deadline);
-      if (status == grpc::CompletionQueue::SHUTDOWN) break;
-      const absl::Time now = absl::Now();
-      if (status == grpc::CompletionQueue::TIMEOUT) {
-        if (now - last_tick >= kRateTick) {
-          const std::vector<PoseStream*> all = streams;
-          for (PoseStream* s : all) {
-            if (s->rate_limited()) Advance(s, now);
-          }
-          last_tick = now;
-        }
-        continue;
-      }
-      if (tag == &wake_tag) {
-        {
-          absl::MutexLock lock(&wake_mu);
-          wake_pending = false;
-        }
-        // Read after the reset: a pose published since is either seen here
-        // or sets the alarm again.
-        const uint64_t published = service->poses_published();
-        const bool shutting_down = service->shutting_down();
-        if (published != walked || shutting_down) {
-          walked = published;
-          // Advance may delete a stream (and erase it): walk a copy.
-          const std::vector<PoseStream*> all = streams;
-          for (PoseStream* s : all) {
-            if (shutting_down) RequestFinish(s, ShuttingDown());
-            Advance(s, now);
-          }
-          last_tick = now;
-        }
-        continue;
-      }
-      auto* t = static_cast<PoseStream::Tag*>(tag);
-      PoseStream* s = t->stream;
-      switch (t->op) {
-        case PoseStream::Op::kRequest:
-          if (!ok) {  // the server is shutting down: no call came
-            delete s;
-            continue;
-          }
-          RequestCall();
-          Accept(s);
-          break;
-        case PoseStream::Op::kWrite:
-          s->writing_ = false;
-          s->in_flight_msg_.reset();
-          if (!ok) {
-            RequestFinish(s, grpc::Status(grpc::StatusCode::CANCELLED, "write failed: client gone"));
-          }
-          break;
-        case PoseStream::Op::kFinish:
-          s->finishing_ = false;
-          break;
-        case PoseStream::Op::kDone:
-          s->done_ = true;
-          break;
-      }
-      Advance(s, now);
-    }
-    // Shut down and drained: every tag has come back.
-    for (PoseStream* s : streams) Release(s);
-    streams.clear();
+ private:
+  PoseStream(TrackerService* service, absl::Duration min_period, bool include_sources)
+      : service_(service),
+        min_period_(min_period),
+        include_sources_(include_sources),
+        // Poses published from now on; none from before the subscription.
+        sent_(service->poses_published()) {}
+
+  const grpc::ByteBuffer* NextLocked(absl::Time now) override ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
+    if (self_ == nullptr) return nullptr;  // done
+    if (now - last_write_ < min_period_) return nullptr;
+    std::shared_ptr<const EncodedPose> next = service_->NextPose(sent_, rate_limited());
+    if (next == nullptr) return nullptr;
+    in_flight_msg_ = std::move(next);
+    sent_ = in_flight_msg_->index;
+    last_write_ = now;
+    return include_sources_ ? &in_flight_msg_->full : &in_flight_msg_->lean;
   }
 
-  static grpc::Status ShuttingDown() {
-    return grpc::Status(grpc::StatusCode::UNAVAILABLE, "server is shutting down");
-  }
-
-  void RequestCall() {
-    auto* s = new PoseStream(service, this);
-    s->ctx_.AsyncNotifyWhenDone(&s->done_tag_);
-    service->RequestStreamTargetPose(&s->ctx_, &s->request_, &s->writer_, cq.get(), cq.get(),
-                                     &s->request_tag_);
-  }
-
-  // A new call: parsed, authorised and admitted, or finished with the error.
-  void Accept(PoseStream* s) {
-    streams.push_back(s);
-    // As the typed method: a request that does not parse is UNIMPLEMENTED
-    // (what gRPC answers when it cannot deserialise a typed request), before
-    // auth.
-    v1::StreamTargetPoseRequest request;
-    if (!grpc::SerializationTraits<v1::StreamTargetPoseRequest>::Deserialize(&s->request_, &request)
-             .ok()) {
-      RequestFinish(s, grpc::Status(grpc::StatusCode::UNIMPLEMENTED, ""));
-      return;
-    }
-    grpc::Status denied = service->options_.auth.Check(s->ctx_, Role::kViewer, "StreamTargetPose");
-    if (!denied.ok()) {
-      RequestFinish(s, denied);
-      return;
-    }
-    auto period = MinPeriod(request.max_rate_hz());
-    if (!period.ok()) {
-      RequestFinish(s, ToGrpc(period.status()));
-      return;
-    }
-    grpc::Status admitted = service->AdmitStream();
-    if (!admitted.ok()) {
-      RequestFinish(s, admitted);
-      return;
-    }
-    s->admitted_ = true;
-    s->min_period_ = *period;
-    s->include_sources_ = request.include_sources();
-    // Poses published from now on; none from before the subscription.
-    s->sent_ = service->poses_published();
-    if (s->rate_limited()) ++limited;
-    if (service->shutting_down()) RequestFinish(s, ShuttingDown());
-  }
-
-  static void RequestFinish(PoseStream* s, const grpc::Status& status) {
-    if (s->finish_wanted_ || s->done_) return;
-    s->finish_wanted_ = true;
-    s->final_status_ = status;
-  }
-
-  // Moves a stream on: deletes it once the call is over and nothing of it is
-  // in flight, finishes it when asked and no write is in flight, else writes
-  // the next pose it should send.
-  void Advance(PoseStream* s, absl::Time now) {
-    if (s->done_) {
-      if (!s->writing_ && !s->finishing_) {
-        streams.erase(std::find(streams.begin(), streams.end(), s));
-        Release(s);
-      }
-      return;
-    }
-    if (s->writing_ || s->finishing_) return;
-    if (s->finish_wanted_) {
-      s->finish_wanted_ = false;
-      s->finishing_ = true;
-      s->writer_.Finish(s->final_status_, &s->finish_tag_);
-      return;
-    }
-    if (!s->admitted_) return;
-    if (now - s->last_write_ < s->min_period_) return;
-    std::shared_ptr<const EncodedPose> next = service->NextPose(s->sent_, s->rate_limited());
-    if (next == nullptr) return;
-    s->sent_ = next->index;
-    s->last_write_ = now;
-    s->in_flight_msg_ = std::move(next);
-    s->writing_ = true;
-    s->writer_.Write(s->include_sources_ ? s->in_flight_msg_->full : s->in_flight_msg_->lean,
-                     &s->write_tag_);
-  }
-
-  void Release(PoseStream* s) {
-    if (s->admitted_) {
-      if (s->rate_limited()) --limited;
-      service->ReleaseStream();
-    }
-    delete s;
-  }
+  TrackerService* const service_;
+  const absl::Duration min_period_;
+  const bool include_sources_;
+  std::shared_ptr<PoseStream> self_ ABSL_GUARDED_BY(mu_);
+  uint64_t sent_ ABSL_GUARDED_BY(mu_);  // publication index of the newest pose written
+  std::shared_ptr<const EncodedPose> in_flight_msg_ ABSL_GUARDED_BY(mu_);
+  absl::Time last_write_ ABSL_GUARDED_BY(mu_) = absl::InfinitePast();
 };
 
 // StreamTracks: a snapshot, then the newest state of each changed track, then
@@ -441,49 +252,19 @@ TrackerService::TrackerService(Engine* engine, identity::OperatorStoreInterface*
       images_(images),
       heavy_rpcs_(options_.heavy_rpc_rate_hz, options_.heavy_rpc_burst) {
   RefreshGallery();
-}
-
-TrackerService::~TrackerService() { StopPoseStreams(); }
-
-void TrackerService::AddPoseStreamQueues(grpc::ServerBuilder* builder) {
-  const int workers = std::max(options_.fanout_threads, 1);
-  for (int w = 0; w < workers; ++w) {
-    auto worker = std::make_unique<PoseWorker>(this);
-    worker->cq = builder->AddCompletionQueue();
-    pose_workers_.push_back(std::move(worker));
+  const size_t workers = static_cast<size_t>(std::max(options_.fanout_threads, 1));
+  for (size_t w = 0; w < workers; ++w) {
+    fanout_threads_.emplace_back([this, w, workers] { FanOut(w, workers); });
   }
 }
 
-void TrackerService::StartPoseStreams() {
-  for (auto& w : pose_workers_) {
-    PoseWorker* worker = w.get();
-    worker->thread = std::thread([worker] { worker->Run(); });
+TrackerService::~TrackerService() {
+  {
+    absl::MutexLock lock(&fanout_mu_);
+    fanout_stop_ = true;
   }
-}
-
-void TrackerService::StopPoseStreams() {
-  for (auto& w : pose_workers_) {
-    {
-      absl::MutexLock lock(&w->wake_mu);
-      if (w->closed) continue;
-      w->closed = true;
-    }
-    // No alarm can be set from now on; the thread drains what is queued.
-    w->cq->Shutdown();
-  }
-  for (auto& w : pose_workers_) {
-    if (w->thread.joinable()) w->thread.join();
-  }
-  // A queue whose worker never ran is drained here.
-  for (auto& w : pose_workers_) {
-    void* tag = nullptr;
-    bool ok = false;
-    while (w->cq->Next(&tag, &ok)) {
-      if (tag == &w->wake_tag) continue;
-      const auto* t = static_cast<PoseStream::Tag*>(tag);
-      if (t->op == PoseStream::Op::kRequest) delete t->stream;
-    }
-  }
+  fanout_cv_.SignalAll();
+  for (std::thread& t : fanout_threads_) t.join();
 }
 
 int TrackerService::stream_count() const {
@@ -503,14 +284,29 @@ grpc::Status TrackerService::AdmitStream() {
   return grpc::Status::OK;
 }
 
-void TrackerService::ReleaseStream() {
-  absl::MutexLock lock(&mu_);
-  --streams_;
-}
-
-bool TrackerService::shutting_down() const {
-  absl::MutexLock lock(&mu_);
-  return shutting_down_;
+void TrackerService::RemovePoseStream(PoseStream* s) {
+  // Destroyed outside the lock (the last reference may be among them).
+  std::shared_ptr<PoseStream> removed, removed_limited;
+  {
+    absl::MutexLock lock(&mu_);
+    const auto take = [s](std::vector<std::shared_ptr<PoseStream>>* v) {
+      std::shared_ptr<PoseStream> out;
+      for (auto& p : *v) {
+        if (p.get() != s) continue;
+        out = std::move(p);
+        p = std::move(v->back());
+        v->pop_back();
+        break;
+      }
+      return out;
+    };
+    removed = take(&pose_streams_);
+    removed_limited = take(&limited_pose_streams_);
+    if (removed == nullptr) return;
+    --streams_;
+    ++pose_streams_version_;
+  }
+  WakeFanOut();  // so its copy of the list lets go of the stream
 }
 
 void TrackerService::RemoveTracksStream(TracksStream* s) {
@@ -519,17 +315,14 @@ void TrackerService::RemoveTracksStream(TracksStream* s) {
 }
 
 void TrackerService::FinishAllStreams() {
-  {
-    absl::MutexLock lock(&mu_);
-    shutting_down_ = true;
-    // Reactions never run inline in Finish (user reactors are not
-    // inlineable), so OnDone cannot re-enter this lock here.
-    const grpc::Status unavailable(grpc::StatusCode::UNAVAILABLE, "server is shutting down");
-    for (TracksStream* s : tracks_streams_) s->RequestFinish(unavailable);
-    AbortEnrollmentsLocked();
-  }
-  // The pose workers finish their streams when they see shutting_down_.
-  for (auto& w : pose_workers_) w->Wake();
+  absl::MutexLock lock(&mu_);
+  shutting_down_ = true;
+  // Reactions never run inline in Finish (user reactors are not inlineable),
+  // so OnDone cannot re-enter this lock here.
+  const grpc::Status unavailable(grpc::StatusCode::UNAVAILABLE, "server is shutting down");
+  for (const auto& s : pose_streams_) s->RequestFinish(unavailable);
+  for (TracksStream* s : tracks_streams_) s->RequestFinish(unavailable);
+  AbortEnrollmentsLocked();
 }
 
 uint64_t TrackerService::poses_published() const {
@@ -547,6 +340,55 @@ std::shared_ptr<const EncodedPose> TrackerService::NextPose(uint64_t after,
   // rest of a backlog.
   const uint64_t index = newest_only || newest - after > kPoseStreamQueue ? newest : after + 1;
   return ring_[index % kPoseStreamQueue];
+}
+
+void TrackerService::WakeFanOut() {
+  {
+    absl::MutexLock lock(&fanout_mu_);
+    ++fanout_wakes_;
+  }
+  fanout_cv_.SignalAll();
+}
+
+void TrackerService::FanOut(size_t worker, size_t workers) {
+  // Rate-limited streams wait for their period; they are checked this often
+  // (and on every pose). The others need no tick.
+  constexpr absl::Duration kRateTick = absl::Milliseconds(5);
+  std::vector<std::shared_ptr<PoseStream>> all, limited;
+  uint64_t version = 0, walked = 0, seen_wakes = 0;
+  absl::Time last_tick = absl::InfinitePast();
+  for (;;) {
+    {
+      absl::MutexLock lock(&fanout_mu_);
+      const absl::Time deadline =
+          limited.empty() ? absl::InfiniteFuture() : last_tick + kRateTick;
+      while (!fanout_stop_ && fanout_wakes_ == seen_wakes) {
+        if (fanout_cv_.WaitWithDeadline(&fanout_mu_, deadline)) break;  // timed out
+      }
+      if (fanout_stop_) return;
+      seen_wakes = fanout_wakes_;
+    }
+    {
+      absl::MutexLock lock(&mu_);
+      if (pose_streams_version_ != version) {
+        version = pose_streams_version_;
+        all = pose_streams_;
+        limited = limited_pose_streams_;
+      }
+    }
+    const uint64_t published = poses_published();
+    const absl::Time now = absl::Now();
+    if (published != walked) {
+      // A new pose: every idle stream of this worker's share starts writing
+      // it (busy ones take it in their OnWriteDone).
+      walked = published;
+      for (size_t i = worker; i < all.size(); i += workers) all[i]->MaybeWrite(now);
+      last_tick = now;
+    } else if (!limited.empty() && now - last_tick >= kRateTick) {
+      for (size_t i = worker; i < limited.size(); i += workers) limited[i]->MaybeWrite(now);
+      last_tick = now;
+    }
+  }
 }
 
 void TrackerService::OnTarget(const TargetEstimate& estimate) {
@@ -568,7 +410,7 @@ void TrackerService::OnTarget(const TargetEstimate& estimate) {
     pose->index = ++poses_published_;
     dropped = std::exchange(ring_[pose->index % kPoseStreamQueue], std::move(pose));
   }
-  for (auto& w : pose_workers_) w->Wake();
+  WakeFanOut();
 }
 
 void TrackerService::OnTrackChanges(const std::vector<TrackEstimate>& changes) {
@@ -582,11 +424,43 @@ void TrackerService::OnTrackChanges(const std::vector<TrackEstimate>& changes) {
 
 void TrackerService::OnTick(absl::Time) {
   // StreamTracks' rate limits and heartbeats, enrollments' timeouts. (Pose
-  // streams are ticked by their workers, and only the rate-limited ones.)
+  // streams are ticked by the fan-out thread, and only the rate-limited ones.)
   const absl::Time now = absl::Now();
   absl::MutexLock lock(&mu_);
   for (TracksStream* s : tracks_streams_) s->MaybeWrite(now);
   TickEnrollmentsLocked();
+}
+
+grpc::ServerWriteReactor<grpc::ByteBuffer>* TrackerService::StreamTargetPose(
+    grpc::CallbackServerContext* ctx, const grpc::ByteBuffer* raw) {
+  using Rejected = RejectedWriter<grpc::ByteBuffer>;
+  // As the typed method: a request that does not parse is UNIMPLEMENTED (what
+  // gRPC answers when it cannot deserialise a typed request), before auth.
+  v1::StreamTargetPoseRequest request;
+  grpc::ByteBuffer copy(*raw);  // Deserialize consumes its buffer
+  if (!grpc::SerializationTraits<v1::StreamTargetPoseRequest>::Deserialize(&copy, &request).ok()) {
+    return new Rejected(grpc::Status(grpc::StatusCode::UNIMPLEMENTED, ""));
+  }
+  const v1::StreamTargetPoseRequest* req = &request;
+  if (auto denied = Authorize(ctx, Role::kViewer, "StreamTargetPose")) return new Rejected(*denied);
+  auto period = MinPeriod(req->max_rate_hz());
+  if (!period.ok()) return new Rejected(ToGrpc(period.status()));
+  grpc::Status admitted = AdmitStream();
+  if (!admitted.ok()) return new Rejected(admitted);
+  std::shared_ptr<PoseStream> stream = PoseStream::Create(this, *period, req->include_sources());
+  bool shutting_down = false;
+  {
+    absl::MutexLock lock(&mu_);
+    pose_streams_.push_back(stream);
+    if (stream->rate_limited()) limited_pose_streams_.push_back(stream);
+    ++pose_streams_version_;
+    shutting_down = shutting_down_;  // FinishAllStreams ran since AdmitStream
+  }
+  if (shutting_down) {
+    stream->RequestFinish(grpc::Status(grpc::StatusCode::UNAVAILABLE, "server is shutting down"));
+  }
+  WakeFanOut();
+  return stream.get();
 }
 
 grpc::ServerWriteReactor<v1::StreamTracksResponse>* TrackerService::StreamTracks(

@@ -1,23 +1,20 @@
 #pragma once
-// tether.v1.Tracker on gRPC's callback API, except StreamTargetPose, which is
-// on the completion-queue API: no thread per stream either way.
+// tether.v1.Tracker on gRPC's callback API: no thread per stream.
 //
-// Pose publication (decisions/0008, 0013): the engine thread converts each
-// estimate to a TargetPose once and serialises it once (with and without
-// `sources`) into grpc::ByteBuffers that every StreamTargetPose subscriber
-// shares (a raw method: the bytes on the wire are exactly the typed
-// message's). It puts the pose into a ring of the kPoseStreamQueue newest
-// poses (a short lock) and wakes the pose workers (an alarm on each one's
-// completion queue). A worker owns its streams outright: it accepts their
-// calls, starts their writes and takes their completions, all on its one
-// thread polling its own queue, so a write and its completion cost no thread
-// hand-off (the callback API ran every completion on another thread). Each
-// subscriber reads the shared ring through its own cursor: one that falls up
-// to kPoseStreamQueue poses behind loses none; one further behind skips to the
-// newest pose (a sequence gap), so a stalled subscriber holds at most one pose
-// (its write in flight) and never delays the engine or other subscribers.
-// Rate-limited streams (max_rate_hz) always take the newest pose; the worker
-// ticks only those.
+// Pose publication (decisions/0008): the engine thread converts each estimate
+// to a TargetPose once and serialises it once (with and without `sources`)
+// into grpc::ByteBuffers that every StreamTargetPose subscriber shares (a raw
+// callback method: the bytes on the wire are exactly the typed message's).
+// It puts the pose into a ring of the kPoseStreamQueue newest poses (a short
+// lock) and wakes the fan-out thread, which starts a write on every idle
+// stream from a snapshot of the stream list. A stream with a write in flight
+// takes its next pose from the ring in its own OnWriteDone (gRPC's threads).
+// So each subscriber reads the shared ring through its own cursor: one that
+// falls up to kPoseStreamQueue poses behind loses none; one further behind
+// skips to the newest pose (a sequence gap), so a stalled subscriber holds at
+// most one pose (its write in flight) and never delays the engine or other
+// subscribers. Rate-limited streams (max_rate_hz) always take the newest
+// pose; the fan-out thread ticks only those.
 // StreamTracks conflates per track on the engine thread.
 //
 // Thread-safe: RPC handlers run on gRPC threads, observer calls on the engine
@@ -33,8 +30,6 @@
 #include <vector>
 
 #include "absl/synchronization/mutex.h"
-#include "grpcpp/alarm.h"
-#include "grpcpp/server_builder.h"
 #include "grpcpp/support/byte_buffer.h"
 #include "server/engine/engine.h"
 #include "server/service/auth.h"
@@ -64,9 +59,11 @@ struct ServiceOptions {
   double heavy_rpc_rate_hz = 10.0;
   double heavy_rpc_burst = 30.0;
   absl::Duration heartbeat = absl::Seconds(1);
-  // Pose workers: threads, each polling its own completion queue and owning
-  // the StreamTargetPose calls that arrive on it (a write costs ~10 us, so
-  // 100 streams take ~1 ms on one thread). More cores may profit from more.
+  // Threads that start the pose streams' writes, each on its share of the
+  // streams (a write costs the fan-out ~10 us, so 100 streams take ~1 ms on
+  // one thread). On 2 cores a second one lowered the median latency at 100
+  // subscribers but raised it at 1000 (docs/performance.md); more cores may
+  // profit.
   int fanout_threads = 1;
 };
 
@@ -87,49 +84,20 @@ struct EncodedPose {
 };
 
 class PoseStream;
-struct PoseWorker;
 class TracksStream;
 class EnrollmentSession;
 
 // StreamTargetPose is a raw method (it writes the shared bytes); every other
 // method is typed.
-// Every method on the callback API but StreamTargetPose, raw on the
-// completion-queue API. Not WithRawMethod_StreamTargetPose<CallbackService>:
-// gRPC drops a method's handler (making it async) only when it is marked raw
-// over the synchronous base, so over the callback one it would stay callback.
-// A method added to tracker.proto must be added here too, or it is served by
-// the synchronous base (UNIMPLEMENTED).
-namespace internal {
-using v1::Tracker;
-using TrackerServiceBase = Tracker::WithCallbackMethod_CreateOperator<
-    Tracker::WithCallbackMethod_GetOperator<Tracker::WithCallbackMethod_ListOperators<
-        Tracker::WithCallbackMethod_DeleteOperator<Tracker::WithCallbackMethod_EnrollOperator<
-            Tracker::WithCallbackMethod_UploadEnrollmentImages<
-                Tracker::WithCallbackMethod_IdentifyImage<Tracker::WithCallbackMethod_ListTracks<
-                    Tracker::WithCallbackMethod_StreamTracks<Tracker::WithCallbackMethod_SetTarget<
-                        Tracker::WithCallbackMethod_GetTarget<Tracker::WithCallbackMethod_ClearTarget<
-                            Tracker::WithRawMethod_StreamTargetPose<
-                                Tracker::WithCallbackMethod_PublishOdometry<
-                                    Tracker::WithCallbackMethod_GetSystemStatus<
-                                        Tracker::Service>>>>>>>>>>>>>>>;
-}  // namespace internal
-
-class TrackerService final : public internal::TrackerServiceBase, public EngineObserver {
+class TrackerService final
+    : public v1::Tracker::WithRawCallbackMethod_StreamTargetPose<v1::Tracker::CallbackService>,
+      public EngineObserver {
  public:
   // `images` runs perception on uploaded photos; null = the image RPCs are
   // FAILED_PRECONDITION (no perception configured).
   TrackerService(Engine* engine, identity::OperatorStoreInterface* operators,
                  ServiceOptions options, ImageAnalyser* images = nullptr);
   ~TrackerService() override;
-
-  // StreamTargetPose's completion queues: AddPoseStreamQueues before the
-  // server is built (one queue per pose worker), StartPoseStreams once it is
-  // started, StopPoseStreams after its Shutdown (shuts the queues down,
-  // drains them and joins the workers; the destructor does it otherwise).
-  // Without them StreamTargetPose is never served.
-  void AddPoseStreamQueues(grpc::ServerBuilder* builder);
-  void StartPoseStreams();
-  void StopPoseStreams();
 
   // Ends every open stream with UNAVAILABLE and refuses new ones (shutdown).
   void FinishAllStreams();
@@ -188,6 +156,10 @@ class TrackerService final : public internal::TrackerServiceBase, public EngineO
   grpc::ServerUnaryReactor* ClearTarget(grpc::CallbackServerContext* ctx,
                                         const v1::ClearTargetRequest* req,
                                         v1::Target* resp) override;
+  // The request is a serialised StreamTargetPoseRequest; the responses are
+  // serialised TargetPoses.
+  grpc::ServerWriteReactor<grpc::ByteBuffer>* StreamTargetPose(
+      grpc::CallbackServerContext* ctx, const grpc::ByteBuffer* req) override;
   grpc::ServerReadReactor<v1::OdometrySample>* PublishOdometry(
       grpc::CallbackServerContext* ctx, v1::PublishOdometryResponse* resp) override;
   grpc::ServerUnaryReactor* GetSystemStatus(grpc::CallbackServerContext* ctx,
@@ -196,7 +168,6 @@ class TrackerService final : public internal::TrackerServiceBase, public EngineO
 
  private:
   friend class PoseStream;
-  friend struct PoseWorker;
   friend class TracksStream;
   friend class EnrollmentSession;
   void RemoveEnrollment(EnrollmentSession* s);
@@ -206,7 +177,7 @@ class TrackerService final : public internal::TrackerServiceBase, public EngineO
 
   // Reserves a stream slot, or RESOURCE_EXHAUSTED / UNAVAILABLE.
   grpc::Status AdmitStream();
-  void ReleaseStream();
+  void RemovePoseStream(PoseStream* s);
   void RemoveTracksStream(TracksStream* s);
   v1::Target CurrentTarget() const;
 
@@ -215,7 +186,11 @@ class TrackerService final : public internal::TrackerServiceBase, public EngineO
   // `after` but at most kPoseStreamQueue behind the newest.
   std::shared_ptr<const EncodedPose> NextPose(uint64_t after, bool newest_only) const;
   uint64_t poses_published() const;
-  bool shutting_down() const;
+  // The fan-out thread: wakes idle pose streams on every new pose, ticks
+  // the rate-limited ones.
+  // Fan-out thread `worker` of `workers`: streams worker, worker + workers, ...
+  void FanOut(size_t worker, size_t workers);
+  void WakeFanOut();
 
   Engine* engine_;
   identity::OperatorStoreInterface* operators_;
@@ -226,6 +201,11 @@ class TrackerService final : public internal::TrackerServiceBase, public EngineO
   mutable absl::Mutex mu_;
   bool shutting_down_ ABSL_GUARDED_BY(mu_) = false;
   int streams_ ABSL_GUARDED_BY(mu_) = 0;  // admitted, not yet done
+  // Every open pose stream (and the rate-limited ones again); the fan-out
+  // thread copies them when pose_streams_version_ has moved.
+  std::vector<std::shared_ptr<PoseStream>> pose_streams_ ABSL_GUARDED_BY(mu_);
+  std::vector<std::shared_ptr<PoseStream>> limited_pose_streams_ ABSL_GUARDED_BY(mu_);
+  uint64_t pose_streams_version_ ABSL_GUARDED_BY(mu_) = 0;
   std::set<TracksStream*> tracks_streams_ ABSL_GUARDED_BY(mu_);
   std::set<EnrollmentSession*> enrollments_ ABSL_GUARDED_BY(mu_);
 
@@ -234,9 +214,11 @@ class TrackerService final : public internal::TrackerServiceBase, public EngineO
   std::array<std::shared_ptr<const EncodedPose>, kPoseStreamQueue> ring_ ABSL_GUARDED_BY(poses_mu_);
   uint64_t poses_published_ ABSL_GUARDED_BY(poses_mu_) = 0;
 
-  // The pose workers (tracker_service.cc); their threads run from
-  // StartPoseStreams to StopPoseStreams.
-  std::vector<std::unique_ptr<PoseWorker>> pose_workers_;
+  absl::Mutex fanout_mu_;
+  absl::CondVar fanout_cv_;
+  uint64_t fanout_wakes_ ABSL_GUARDED_BY(fanout_mu_) = 0;  // new poses and stream list changes
+  bool fanout_stop_ ABSL_GUARDED_BY(fanout_mu_) = false;
+  std::vector<std::thread> fanout_threads_;  // last: started when everything above exists
 };
 
 }  // namespace tether::service
