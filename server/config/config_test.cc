@@ -102,6 +102,11 @@ TEST(ConfigTest, BodyExtentAndImmReweighing) {
   EXPECT_FALSE(c->camera.person_sigma_tangential_m.has_value());
   EXPECT_TRUE(c->tracking.imm_reweigh_on_uwb_alone);
   EXPECT_FALSE(ParseConfig("camera: {person_sigma_tangential_m: -1}\n").ok());
+  EXPECT_DOUBLE_EQ(DefaultConfig().camera.partial_view_sigma_m, 0.1);
+  c = ParseConfig("camera: {partial_view_sigma_m: 0}\n");
+  ASSERT_TRUE(c.ok()) << c.status();
+  EXPECT_EQ(c->camera.partial_view_sigma_m, 0.0);
+  EXPECT_FALSE(ParseConfig("camera: {partial_view_sigma_m: -0.1}\n").ok());
 }
 
 TEST(ConfigTest, RangeUpdateOrderAndMirrorHypothesis) {

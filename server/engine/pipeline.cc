@@ -266,10 +266,7 @@ PipelineOutput Pipeline::ProcessCamera(const PersonDetections& d) {
   CameraFrame frame;
   frame.capture_time = d.capture_time;
   for (const PersonDetection& person : d.people) {
-    std::vector<models::PixelMeasurement> keypoints;
-    keypoints.reserve(person.keypoints.size());
-    for (const Keypoint& k : person.keypoints) keypoints.push_back(k.measurement);
-    auto fix = models::PersonFromKeypoints(config_.camera, keypoints);
+    auto fix = PersonFromDetection(config_.camera, person);
     if (!fix.ok()) {
       ++camera_counters_.rejected;
       continue;

@@ -351,10 +351,7 @@ void ScoreCameraAlone(const config::TetherConfig& config, const PersonDetections
   std::optional<models::Gaussian2> best;
   double best_d = kCameraOracleRadiusM;
   for (const PersonDetection& person : d.people) {
-    std::vector<models::PixelMeasurement> keypoints;
-    keypoints.reserve(person.keypoints.size());
-    for (const Keypoint& k : person.keypoints) keypoints.push_back(k.measurement);
-    auto fix = models::PersonFromKeypoints(config.camera, keypoints);
+    auto fix = PersonFromDetection(config.camera, person);
     if (!fix.ok()) continue;
     const double dist = (fix->ground_R.mean - truth).norm();
     if (dist <= best_d) {

@@ -88,4 +88,16 @@ using Measurement = std::variant<UwbRanging, PersonDetections, Odometry>;
 
 absl::Time CaptureTime(const Measurement& m);
 
+// Whether a person is seen from one side only: some limb (shoulder, elbow,
+// wrist, hip, knee, ankle) has exactly one of its left and right keypoints.
+// The face and ears are left out (they come and go with the person's facing).
+// Such a fix is off the body's centre across the line of sight
+// (models::CameraConfig::partial_view_sigma_m).
+bool IsPartialView(const std::vector<Keypoint>& keypoints);
+
+// The person's fix on the floor from its keypoints: models::PersonFromKeypoints
+// with the partial-view term when IsPartialView.
+absl::StatusOr<models::PersonFix> PersonFromDetection(const models::CameraConfig& camera,
+                                                      const PersonDetection& person);
+
 }  // namespace tether

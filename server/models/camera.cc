@@ -272,7 +272,7 @@ constexpr double kBodyExtentM = 0.5;
 
 absl::StatusOr<PersonFix> PersonFromKeypoints(const CameraConfig& config,
                                               const std::vector<PixelMeasurement>& keypoints,
-                                              int min_keypoints) {
+                                              int min_keypoints, bool partial_view) {
   if (min_keypoints < 1) {
     return absl::InvalidArgumentError(
         absl::StrCat("min_keypoints must be at least 1, got ", min_keypoints));
@@ -377,7 +377,9 @@ absl::StatusOr<PersonFix> PersonFromKeypoints(const CameraConfig& config,
   // isotropic error on the floor.
   {
     const double radial = config.person_sigma_m;
-    const double tangential = config.person_sigma_tangential_m.value_or(radial);
+    const double body = config.person_sigma_tangential_m.value_or(radial);
+    const double one_sided = partial_view ? config.partial_view_sigma_m : 0.0;
+    const double tangential = std::sqrt(body * body + one_sided * one_sided);
     Eigen::Vector2d u = fix.ground_R.mean - config.X_RC.translation().head<2>();
     u = u.norm() > 1e-9 ? Eigen::Vector2d(u.normalized()) : Eigen::Vector2d::UnitX();
     const Eigen::Matrix2d along = u * u.transpose();

@@ -61,6 +61,14 @@ struct CameraConfig {
   // (tangential) the left and right keypoints bracket the centre, so the
   // error is smaller (docs/decisions/0004, 2026-12-21). Unset = isotropic.
   std::optional<double> person_sigma_tangential_m;
+  // A person seen from one side only (a limb with its left or right keypoint
+  // missing: hidden behind someone or something, or cut off by the image's
+  // edge) has the visible keypoints' mean off the body's centre across the
+  // line of sight by up to half a body width. PersonFromKeypoints adds this
+  // tangential sigma when told the view is partial (decisions/0004,
+  // 2026-12-21: in the simulator such fixes are 0.09-0.12 m off across the
+  // ray against 0.02-0.04 m for full views). 0 = not modelled.
+  double partial_view_sigma_m = 0.1;
   // Correlation of the keypoint errors within one person in one frame, in
   // [0, 1]: the share of each keypoint's pixel (sigma_c, sigma_r) and depth
   // (sigma_z) variance that is common to all the person's keypoints. Stereo
@@ -134,7 +142,9 @@ absl::StatusOr<CameraPoint> BackProject(const CameraConfig& config, const PixelM
 // keypoints' common-error covariances plus the sum of their independent-error
 // covariances over n^2 (CameraConfig::keypoint_*_correlation). Rejected
 // keypoints are counted. FAILED_PRECONDITION when fewer than `min_keypoints`
-// (>= 1) remain.
+// (>= 1) remain. `partial_view` (the caller knows the keypoints' body parts:
+// tether::IsPartialView) adds CameraConfig::partial_view_sigma_m across the
+// line of sight.
 struct PersonFix {
   Gaussian2 ground_R;
   int keypoints_used = 0;
@@ -142,7 +152,7 @@ struct PersonFix {
 };
 absl::StatusOr<PersonFix> PersonFromKeypoints(const CameraConfig& config,
                                               const std::vector<PixelMeasurement>& keypoints,
-                                              int min_keypoints = 3);
+                                              int min_keypoints = 3, bool partial_view = false);
 
 // Whether a point in R lies inside the field of view and depth range (used by
 // the simulator and by the tracker to know when the camera should see someone).

@@ -2,6 +2,7 @@
 
 #include <cmath>
 #include <cstring>
+#include <iostream>
 #include <map>
 #include <string>
 #include <vector>
@@ -620,6 +621,52 @@ TEST(SimulatorTest, KeypointNoiseMatchesTheCameraModel) {
   EXPECT_NEAR(outlier_rate, 0.02, 0.005);
   EXPECT_GT(no_depth, 0);
   EXPECT_GT(far_outliers, 0);
+}
+
+// Bystanders hide part of the operator now and then: those fixes are seen
+// from one side (IsPartialView) and off the body's centre across the line of
+// sight. The partial-view term (camera.partial_view_sigma_m) is what makes
+// their covariance cover that error; full views do not need it.
+TEST(SimulatorTest, PartialViewsAreFlaggedAndTheirTermCoversTheirError) {
+  auto config = MakeConfig("crossing", 4);
+  auto sim = MakeSim(config);
+  models::CameraConfig without = config.camera;
+  without.partial_view_sigma_m = 0.0;
+  ASSERT_GT(config.camera.partial_view_sigma_m, 0.0);
+  Stats partial_with, partial_without, full_with;
+  for (const auto& [available, frame] : Select<PersonDetections>(RunFor(sim.get(), 120.0))) {
+    const Eigen::Vector2d truth = sim->TruthAt(frame.capture_time).people[0].p_R;
+    const Eigen::Vector2d u = truth.normalized();
+    const Eigen::Vector2d v(-u.y(), u.x());  // across the line of sight
+    for (const PersonDetection& d : frame.people) {
+      auto fix = PersonFromDetection(config.camera, d);
+      auto bare = PersonFromDetection(without, d);
+      if (!fix.ok() || !bare.ok()) continue;
+      const double across = v.dot(fix->ground_R.mean - truth);
+      if ((fix->ground_R.mean - truth).norm() > 0.7) continue;  // a bystander
+      const double e2 = across * across;
+      if (IsPartialView(d.keypoints)) {
+        partial_with.Add(e2 / v.dot(fix->ground_R.cov * v));
+        partial_without.Add(e2 / v.dot(bare->ground_R.cov * v));
+      } else {
+        EXPECT_TRUE(fix->ground_R.cov.isApprox(bare->ground_R.cov, 1e-12));
+        full_with.Add(e2 / v.dot(fix->ground_R.cov * v));
+      }
+    }
+  }
+  std::cout << "partial views " << partial_with.n << ": e^2/P " << partial_without.mean() << " -> "
+            << partial_with.mean() << "; full views " << full_with.n << ": " << full_with.mean()
+            << "\n";
+  ASSERT_GT(partial_with.n, 30);
+  ASSERT_GT(full_with.n, 1000);
+  // e^2 / P across the ray: chi-square with 1 dof (mean 1) when honest (the
+  // full views' body term is on the wide side). Without the term the partial
+  // views' errors are over twice their variance and several times the full
+  // views' ratio; with it they are inside it.
+  EXPECT_GT(partial_without.mean(), 2.0);
+  EXPECT_GT(partial_without.mean(), 3.0 * full_with.mean());
+  EXPECT_LT(partial_with.mean(), 1.5);
+  EXPECT_LT(full_with.mean(), 1.5);
 }
 
 TEST(SimulatorTest, CameraAboveTheFloorSeesKeypointsAboveAndBelowIt) {

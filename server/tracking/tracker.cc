@@ -313,10 +313,7 @@ void Tracker::ApplyCamera(const PersonDetections& d, std::vector<TrackEstimate>*
   };
   std::vector<Detection> detections;
   for (const PersonDetection& person : d.people) {
-    std::vector<models::PixelMeasurement> keypoints;
-    keypoints.reserve(person.keypoints.size());
-    for (const Keypoint& k : person.keypoints) keypoints.push_back(k.measurement);
-    auto fix = models::PersonFromKeypoints(config_.camera, keypoints);
+    auto fix = PersonFromDetection(config_.camera, person);
     if (!fix.ok()) continue;
     models::Gaussian2 g;
     g.mean = pose.ToO(fix->ground_R.mean);
