@@ -276,11 +276,10 @@ int CheckSequence(const std::string& dir, const Eigen::Isometry3d& X_RC, int exp
       }
       EXPECT_GT(fix.cov.determinant(), 0.0);
       EXPECT_GT(fix.cov.trace(), 0.0);
-      // The detections, run through the camera model again, give the same
-      // fix: their depths are in metres and their pixel covariances intact.
-      std::vector<models::PixelMeasurement> measured;
-      for (const Keypoint& kp : d.people[p].keypoints) measured.push_back(kp.measurement);
-      absl::StatusOr<models::PersonFix> again = models::PersonFromKeypoints(*camera, measured, 3);
+      // The detections, run through the camera model again as the
+      // estimators do, give the same fix: their depths are in metres, their
+      // pixel covariances and part labels intact.
+      absl::StatusOr<models::PersonFix> again = PersonFromDetection(*camera, d.people[p]);
       EXPECT_TRUE(again.ok()) << again.status();
       if (again.ok()) {
         EXPECT_NEAR((again->ground_R.mean - person.fix_R->ground_R.mean).norm(), 0.0, 1e-12);

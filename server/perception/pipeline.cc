@@ -118,8 +118,12 @@ void Locate(const models::CameraConfig& camera, const cv::Mat& depth, int window
                       Eigen::Matrix3d::Identity() * camera.person_sigma_m * camera.person_sigma_m;
     }
   }
-  absl::StatusOr<models::PersonFix> fix =
-      models::PersonFromKeypoints(camera, measurements, min_keypoints);
+  // Seen from one side only: the partial-view term, as the estimators apply
+  // it to the same keypoints (tether::PersonFromDetection).
+  std::vector<Keypoint> labelled;
+  for (const PoseKeypoint& kp : person->pose.keypoints) labelled.push_back({kp.part, kp.score, {}});
+  absl::StatusOr<models::PersonFix> fix = models::PersonFromKeypoints(
+      camera, measurements, min_keypoints, IsPartialView(labelled));
   if (fix.ok()) person->fix_R = *fix;
 }
 
