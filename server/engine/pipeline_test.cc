@@ -1,10 +1,12 @@
 #include "server/engine/pipeline.h"
 
 #include <cmath>
+#include <vector>
 
 #include "Eigen/Eigenvalues"
 #include "gtest/gtest.h"
 #include "server/models/camera.h"
+#include "server/models/fusion.h"
 
 namespace tether {
 namespace {
@@ -31,17 +33,19 @@ UwbRanging Ranges(const config::TetherConfig& c, const Eigen::Vector2d& p_R, int
 }
 
 // A person at p_R seen by the camera: a column of keypoints 0.6-1.6 m high
-// (camera at the origin of R, floor 1 m below).
+// (camera at the origin of R, floor 1 m below), labelled as a full view
+// (nose, neck, both shoulders, both hips: no limb seen on one side only).
 PersonDetection Person(const config::TetherConfig& c, const Eigen::Vector2d& p_R) {
   PersonDetection d;
   const Eigen::Isometry3d X_CR = c.camera.X_RC.inverse();
+  constexpr int kParts[6] = {0, 1, 2, 5, 8, 11};
   for (int i = 0; i < 6; ++i) {
     const Eigen::Vector3d p(p_R.x(), p_R.y(), -0.4 + 0.2 * i);
     const Eigen::Vector3d p_C = X_CR * p;
     auto pixel = models::ProjectToPixel(c.camera.intrinsics, p_C);
     EXPECT_TRUE(pixel.ok());
     Keypoint k;
-    k.part = i;
+    k.part = kParts[i];
     k.measurement.pixel = *pixel;
     k.measurement.depth_m = p_C.z();
     k.measurement.pixel_cov = Eigen::Matrix2d::Identity() * 9.0;
@@ -94,6 +98,50 @@ TEST(PipelineTest, FusesUwbWithTheAgreeingPersonAndShrinksBothAxes) {
     EXPECT_GE(es.eigenvalues().minCoeff(), -1e-12);
   }
   EXPECT_EQ(e.operator_name, "operators/alice");
+}
+
+// fusion.ranges_at_fused picks the fusion: the camera fix with the ranges
+// at the fused point (the default), or eq. 24-25 on the closed-form fix (the
+// paper's, tether evaluate's reference). Same pairing and sources either way.
+TEST(PipelineTest, FusionIsTheRangesAtTheFusedPointOrThePapersAsConfigured) {
+  const Eigen::Vector2d op(4.0, 0.8);
+  std::vector<Eigen::Vector2d> means;
+  for (const bool ranges_at_fused : {true, false}) {
+    auto c = Config();
+    c.fusion.ranges_at_fused = ranges_at_fused;
+    Pipeline p(c);
+    p.SetTarget("operators/alice");
+    p.Process(Frame(c, {op}, 0));
+    UwbRanging r = Ranges(c, op, 10);
+    r.ranges[0].range_m += 0.03;  // noise, so the two fusions differ
+    r.ranges[1].range_m -= 0.02;
+    auto out = p.Process(r);
+    ASSERT_TRUE(out.target && out.target->position);
+    const TargetEstimate& e = *out.target;
+    ASSERT_EQ(e.sources.size(), 2u);
+    ASSERT_TRUE(e.sources[1].used);
+    const models::Gaussian2& uwb = e.sources[0].estimate;
+    const models::Gaussian2& cam = e.sources[1].estimate;
+    absl::StatusOr<models::Gaussian2> expected;
+    if (ranges_at_fused) {
+      std::vector<models::RangeObservation> observations;
+      for (size_t i = 0; i < c.uwb.anchors.size(); ++i) {
+        observations.push_back(
+            {c.uwb.anchors[i].p_RA, r.ranges[i].range_m, c.uwb.anchors[i].sigma_m});
+      }
+      expected = models::FuseRanges(cam, observations, c.uwb.baseline_sigma_m);
+    } else {
+      const models::Gaussian2 pair[] = {uwb, cam};
+      expected = models::Fuse(pair);
+    }
+    ASSERT_TRUE(expected.ok()) << expected.status();
+    EXPECT_TRUE(e.position->mean.isApprox(expected->mean, 1e-12)) << ranges_at_fused;
+    EXPECT_TRUE(e.position->cov.isApprox(expected->cov, 1e-12)) << ranges_at_fused;
+    EXPECT_LT((e.position->mean - op).norm(), 0.1);
+    means.push_back(e.position->mean);
+  }
+  ASSERT_EQ(means.size(), 2u);
+  EXPECT_GT((means[0] - means[1]).norm(), 1e-3);  // the two are not the same fusion
 }
 
 TEST(PipelineTest, CameraResolvesTheMirrorBehindTheBaseline) {
