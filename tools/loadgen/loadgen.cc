@@ -57,6 +57,7 @@
 #include <dirent.h>
 #include <fstream>
 #include <functional>
+#include <map>
 #include <memory>
 #include <mutex>
 #include <sstream>
@@ -149,6 +150,7 @@ class Subscriber final : public grpc::ClientReadReactor<tv1::TargetPose> {
       }
       if (msg_.has_publish_time()) {
         lat_pub_us.push_back(static_cast<float>((now - ToNs(msg_.publish_time())) / 1e3));
+        pub_seq.push_back(seq);
       }
     } else if (now < g_window_start.load(std::memory_order_relaxed)) {
       ++before_window;
@@ -165,6 +167,7 @@ class Subscriber final : public grpc::ClientReadReactor<tv1::TargetPose> {
   // Written by gRPC's callback threads, read after OnDone.
   uint64_t received = 0, before_window = 0, gaps = 0, reordered = 0, last_seq = 0;
   std::vector<float> lat_meas_us, lat_pub_us;
+  std::vector<uint64_t> pub_seq;  // the sequence of each lat_pub_us entry
   grpc::Status status;
 
  private:
@@ -625,7 +628,10 @@ int main(int argc, char** argv) {
     const bool stalled = i >= n_active;
     subs.push_back(std::make_unique<Subscriber>(stalled, on_done));
     if (!stalled) subs.back()->lat_meas_us.reserve(static_cast<size_t>(duration_s * 200));
-    if (!stalled) subs.back()->lat_pub_us.reserve(static_cast<size_t>(duration_s * 200));
+    if (!stalled) {
+      subs.back()->lat_pub_us.reserve(static_cast<size_t>(duration_s * 200));
+      subs.back()->pub_seq.reserve(static_cast<size_t>(duration_s * 200));
+    }
     tv1::Tracker::Stub* stub =
         stalled ? stubs[n_reader_channels + (i - n_active)].get() : stubs[i % n_reader_channels].get();
     subs.back()->Start(stub, req);
@@ -717,6 +723,29 @@ int main(int argc, char** argv) {
   const double rate_mean = n_active > 0 ? rate_sum / n_active : 0;
   if (n_active == 0) rate_min = 0;
   const Percentiles pm = Summarise(&meas), pp = Summarise(&pub);
+  // Per pose, over the readers that got it: its first receipt (publish ->
+  // the earliest reader) and its fan-out spread (the latest reader minus the
+  // earliest): how much of the latency is one write, and how much the
+  // server's and this process's serial work over the readers.
+  std::vector<float> first_us, spread_us;
+  {
+    std::map<uint64_t, std::pair<float, float>> by_pose;  // sequence -> (min, max)
+    for (int i = 0; i < n_active; ++i) {
+      const Subscriber& s = *subs[i];
+      for (size_t k = 0; k < s.pub_seq.size(); ++k) {
+        auto [it, fresh] = by_pose.try_emplace(s.pub_seq[k], s.lat_pub_us[k], s.lat_pub_us[k]);
+        if (!fresh) {
+          it->second.first = std::min(it->second.first, s.lat_pub_us[k]);
+          it->second.second = std::max(it->second.second, s.lat_pub_us[k]);
+        }
+      }
+    }
+    for (const auto& [seq, mm] : by_pose) {
+      first_us.push_back(mm.first);
+      spread_us.push_back(mm.second - mm.first);
+    }
+  }
+  const Percentiles pfirst = Summarise(&first_us), pspread = Summarise(&spread_us);
 
   auto cpu_pct = [](const ProcSample& a, const ProcSample& b) -> double {
     if (!a.ok || !b.ok || b.mono_ns <= a.mono_ns) return NAN;
@@ -777,6 +806,11 @@ int main(int argc, char** argv) {
               "latency measurement_time -> receipt [ms]", pm.p50, pm.p99, pm.max, pm.n);
   std::printf("  %-44s p50 %.3f  p99 %.3f  max %.3f  (min %.3f)\n", "latency publish_time -> receipt [ms]",
               pp.p50, pp.p99, pp.max, pp.min);
+  std::printf("  %-44s p50 %.3f  p99 %.3f  max %.3f  (n %zu poses)\n",
+              "per pose: publish -> first reader [ms]", pfirst.p50, pfirst.p99, pfirst.max,
+              pfirst.n);
+  std::printf("  %-44s p50 %.3f  p99 %.3f  max %.3f\n", "per pose: last reader - first [ms]",
+              pspread.p50, pspread.p99, pspread.max);
   if (srv0 != nullptr) {
     std::printf("  %-44s first 1 s %.1f  last 1 s %.1f  mean %.1f  (pid %d, %d threads)\n",
                 "server CPU [% of one core]", srv_first, srv_last, srv_mean, server_pid,
@@ -816,6 +850,11 @@ int main(int argc, char** argv) {
       << ", \"max\": " << Num(pm.max) << ", \"n\": " << pm.n << "},\n"
       << "  \"latency_publish_ms\": {\"p50\": " << Num(pp.p50) << ", \"p99\": " << Num(pp.p99)
       << ", \"max\": " << Num(pp.max) << ", \"min\": " << Num(pp.min) << "},\n"
+      << "  \"pose_first_receipt_ms\": {\"p50\": " << Num(pfirst.p50) << ", \"p99\": "
+      << Num(pfirst.p99) << ", \"max\": " << Num(pfirst.max) << ", \"n\": " << pfirst.n
+      << "},\n"
+      << "  \"pose_spread_ms\": {\"p50\": " << Num(pspread.p50) << ", \"p99\": "
+      << Num(pspread.p99) << ", \"max\": " << Num(pspread.max) << "},\n"
       << "  \"server\": {\"pid\": " << server_pid << ", \"cpu_pct_first_s\": " << Num(srv_first)
       << ", \"cpu_pct_last_s\": " << Num(srv_last) << ", \"cpu_pct_mean\": " << Num(srv_mean)
       << ", \"rss_mb_start\": " << Num(srv0 ? srv0->rss_mb : NAN)
