@@ -161,11 +161,24 @@ def test_short_deadlines_expire_and_the_server_carries_on(tetherd):
         "/tether.v1.Tracker/GetSystemStatus",
         request_serializer=pb.GetSystemStatusRequest.SerializeToString,
         response_deserializer=pb.SystemStatus.FromString)
-    # Deadlines no call can meet (a loopback call can finish within 100 us:
-    # 1e-4 s was met once under ASan).
+    # Deadlines of 1 ns and 1 us on a unary call are a race between the
+    # client's deadline timer and a loopback reply, and on a warm channel the
+    # reply often wins (14 of 20 came back OK in one run; a CI run once had
+    # the test's single 1 ns call succeed). What holds: every call ends with
+    # its reply or DEADLINE_EXCEEDED, never another error.
+    codes = []
+    for timeout in (1e-9, 1e-6) * 10:
+        try:
+            status(pb.GetSystemStatusRequest(), timeout=timeout)
+            codes.append(grpc.StatusCode.OK)
+        except grpc.RpcError as e:
+            codes.append(e.code())
+    assert set(codes) <= {grpc.StatusCode.DEADLINE_EXCEEDED, grpc.StatusCode.OK}, codes
+    # A stream never ends by itself: with those deadlines it must expire.
     for timeout in (1e-9, 1e-6):
         with pytest.raises(grpc.RpcError) as e:
-            status(pb.GetSystemStatusRequest(), timeout=timeout)
+            for _ in pose_method(channel)(pb.StreamTargetPoseRequest(), timeout=timeout):
+                pass
         assert e.value.code() == grpc.StatusCode.DEADLINE_EXCEEDED, e.value
     # A stream's deadline ends it mid-flight, after some poses.
     call = pose_method(channel)(pb.StreamTargetPoseRequest(), timeout=0.3)
