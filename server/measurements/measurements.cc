@@ -11,13 +11,20 @@ absl::Time CaptureTime(const Measurement& m) {
 }
 
 bool IsPartialView(const std::vector<Keypoint>& keypoints) {
+  std::vector<int> parts;
+  parts.reserve(keypoints.size());
+  for (const Keypoint& k : keypoints) parts.push_back(k.part);
+  return IsPartialView(parts);
+}
+
+bool IsPartialView(const std::vector<int>& parts) {
   // COCO-18 (above): right and left shoulder, elbow, wrist, hip, knee, ankle.
   constexpr int kRight[] = {2, 3, 4, 8, 9, 10};
   constexpr int kLeft[] = {5, 6, 7, 11, 12, 13};
   constexpr int kParts = 18;
   std::array<bool, kParts> seen{};
-  for (const Keypoint& k : keypoints) {
-    if (k.part >= 0 && k.part < kParts) seen[k.part] = true;
+  for (int part : parts) {
+    if (part >= 0 && part < kParts) seen[part] = true;
   }
   for (int i = 0; i < 6; ++i) {
     if (seen[kRight[i]] != seen[kLeft[i]]) return true;

@@ -94,6 +94,8 @@ absl::Time CaptureTime(const Measurement& m);
 // Such a fix is off the body's centre across the line of sight
 // (models::CameraConfig::partial_view_sigma_m).
 bool IsPartialView(const std::vector<Keypoint>& keypoints);
+// The same from the COCO-18 part indices alone (parts outside 0-17 ignored).
+bool IsPartialView(const std::vector<int>& parts);
 
 // The person's fix on the floor from its keypoints: models::PersonFromKeypoints
 // with the partial-view term when IsPartialView.

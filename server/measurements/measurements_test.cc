@@ -44,7 +44,7 @@ TEST(IsPartialViewTest, LooksAtTheLimbPairsOnly) {
   EXPECT_TRUE(IsPartialView(Person({0, 1, 2, 3, 4, 5, 6, 8, 9, 10, 11, 12, 13})));
   // The person's left side hidden behind someone.
   EXPECT_TRUE(IsPartialView(Person({0, 1, 2, 3, 4, 8, 9, 10, 14, 16})));
-  EXPECT_FALSE(IsPartialView({}));
+  EXPECT_FALSE(IsPartialView(std::vector<Keypoint>{}));
   // Parts outside COCO-18 are ignored.
   std::vector<Keypoint> odd = Person(all);
   odd.push_back(odd.front());

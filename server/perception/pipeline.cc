@@ -120,10 +120,10 @@ void Locate(const models::CameraConfig& camera, const cv::Mat& depth, int window
   }
   // Seen from one side only: the partial-view term, as the estimators apply
   // it to the same keypoints (tether::PersonFromDetection).
-  std::vector<Keypoint> labelled;
-  for (const PoseKeypoint& kp : person->pose.keypoints) labelled.push_back({kp.part, kp.score, {}});
-  absl::StatusOr<models::PersonFix> fix = models::PersonFromKeypoints(
-      camera, measurements, min_keypoints, IsPartialView(labelled));
+  std::vector<int> labels;
+  for (const PoseKeypoint& kp : person->pose.keypoints) labels.push_back(kp.part);
+  absl::StatusOr<models::PersonFix> fix =
+      models::PersonFromKeypoints(camera, measurements, min_keypoints, IsPartialView(labels));
   if (fix.ok()) person->fix_R = *fix;
 }
 
