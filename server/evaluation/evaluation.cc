@@ -374,7 +374,7 @@ void WriteTraceRow(std::ostream* trace, const std::string& scenario, const char*
   const Eigen::Matrix2d& P = e.position->cov;
   const Eigen::LDLT<Eigen::Matrix2d> ldlt(P);
   const double nees = ldlt.info() == Eigen::Success ? error.dot(ldlt.solve(error)) : kNaN;
-  *trace << absl::StrFormat("%s,%s,%.6f,%s,%.6f,%.6f,%.6f,%.6f,%.9g,%.9g,%.9g,%.6g\n", scenario,
+  *trace << absl::StrFormat("%s,%s,%.6f,%s,%.6f,%.6f,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g\n", scenario,
                             estimator, absl::ToDoubleSeconds(e.measurement_time - start),
                             TargetStateName(e.state), truth.x(), truth.y(), error.x(), error.y(),
                             P(0, 0), P(0, 1), P(1, 1), nees);
