@@ -858,6 +858,10 @@ void ReadRoot(Context& ctx, const YAML::Node& root, TetherConfig* out) {
                {"imm_manoeuvre_sojourn_s",
                 Number(ctx, &t.imm_manoeuvre_sojourn_s, Range::Positive())},
                {"imm_reweigh_on_uwb_alone", Boolean(ctx, &t.imm_reweigh_on_uwb_alone)},
+               {"imm_standing", Boolean(ctx, &t.imm_standing)},
+               {"imm_standing_position_psd",
+                Number(ctx, &t.imm_standing_position_psd, Range::Positive())},
+               {"imm_standing_sojourn_s", Number(ctx, &t.imm_standing_sojourn_s, Range::Positive())},
                {"range_update_second_order", Boolean(ctx, &t.range_update_second_order)},
                {"mirror_hypothesis", Boolean(ctx, &t.mirror_hypothesis)},
                {"mirror_split_probability", Number(ctx, &t.mirror_split_probability, Range::Open(0, 1))},
@@ -900,7 +904,8 @@ void ReadRoot(Context& ctx, const YAML::Node& root, TetherConfig* out) {
                     }},
                    {"bystanders", Integer(ctx, &s.bystanders, Range::NonNegative())},
                    {"realtime_factor", Number(ctx, &s.realtime_factor, Range::NonNegative())},
-                   {"duration_s", Number(ctx, &s.duration_s, Range::NonNegative())}});
+                   {"duration_s", Number(ctx, &s.duration_s, Range::NonNegative())},
+                   {"body_sway", Boolean(ctx, &s.body_sway)}});
         }},
        {"service",
         [&](const YAML::Node& n, const std::string& p) {

@@ -31,6 +31,11 @@ struct SimulatorConfig {
   int bystanders = 2;
   double realtime_factor = 1.0;      // 1 = wall-clock pace; 0 = as fast as possible
   double duration_s = 0.0;           // 0 = loop forever
+  // People's torsos sway about their paths (gait and posture, sim::BodySway);
+  // false = everyone exactly on their path. Off by default for now: with it,
+  // one `behind` seed of twelve loses the front/back side for 1.5 s
+  // (decisions/0004, 2026-12-21).
+  bool body_sway = false;
 };
 
 // TLS for the gRPC port: server certificate and key (PEM); with a client CA,
@@ -156,10 +161,16 @@ struct TrackingConfig {
   MotionModel motion_model = MotionModel::kImm;
   // Constant-velocity model: white-acceleration spectral density [m^2/s^3].
   double accel_psd = 0.3;
-  double imm_steady_accel_psd = 0.1;
+  double imm_steady_accel_psd = 0.05;
   double imm_manoeuvre_accel_psd = 2.0;
   double imm_steady_sojourn_s = 4.0;      // mean time in a mode before switching
   double imm_manoeuvre_sojourn_s = 1.5;
+  // A third mode for a person standing still: zero velocity, the position a
+  // random walk of imm_standing_position_psd [m^2/s] (decisions/0004,
+  // 2026-12-21).
+  bool imm_standing = true;
+  double imm_standing_position_psd = 1e-4;
+  double imm_standing_sojourn_s = 4.0;
   // Without the camera (its last detection of the track older than
   // camera_fresh), UWB range updates do not reweigh the IMM's modes: a short
   // baseline sees only radial motion, so a tangential turn would look like

@@ -701,8 +701,13 @@ TEST(ConfigTest, TrackingAndIdentityValuesRoundTrip) {
 tracking:
   motion_model: cv
   accel_psd: 0.5
-  imm_steady_accel_psd: 0.05
+  imm_steady_accel_psd: 0.07
   imm_manoeuvre_accel_psd: 3
+  imm_standing: false
+  imm_standing_position_psd: 0.0004
+  imm_standing_sojourn_s: 6
+simulator:
+  body_sway: true
 identity:
   face_threshold: 0.4
   body_slope: 6
@@ -713,8 +718,18 @@ identity:
   ASSERT_TRUE(c.ok()) << c.status();
   EXPECT_EQ(c->tracking.motion_model, MotionModel::kCv);
   EXPECT_DOUBLE_EQ(c->tracking.accel_psd, 0.5);
-  EXPECT_DOUBLE_EQ(c->tracking.imm_steady_accel_psd, 0.05);
+  EXPECT_DOUBLE_EQ(c->tracking.imm_steady_accel_psd, 0.07);
   EXPECT_DOUBLE_EQ(c->tracking.imm_manoeuvre_accel_psd, 3.0);
+  EXPECT_FALSE(c->tracking.imm_standing);
+  EXPECT_DOUBLE_EQ(c->tracking.imm_standing_position_psd, 0.0004);
+  EXPECT_DOUBLE_EQ(c->tracking.imm_standing_sojourn_s, 6.0);
+  EXPECT_TRUE(c->simulator.body_sway);
+  EXPECT_TRUE(DefaultConfig().tracking.imm_standing);
+  EXPECT_FALSE(DefaultConfig().simulator.body_sway);
+  EXPECT_THAT(Problems("tracking: {imm_standing_position_psd: 0}\n"),
+              ElementsAre(Problem(1, 39, "tracking.imm_standing_position_psd", "must be > 0")));
+  EXPECT_THAT(Problems("simulator: {body_sway: maybe}\n"),
+              ElementsAre(Problem(1, 24, "simulator.body_sway", "expected true or false")));
   EXPECT_DOUBLE_EQ(c->identity.face_threshold, 0.4);
   EXPECT_DOUBLE_EQ(c->identity.body_slope, 6.0);
   EXPECT_DOUBLE_EQ(c->identity.accept_score, 0.9);

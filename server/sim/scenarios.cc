@@ -16,6 +16,11 @@ namespace {
 // Stream labels for DeriveSeed (the sensor streams use others, simulator.cc).
 constexpr uint64_t kBystanderStream = 0x5C3E0001;
 constexpr uint64_t kSlotStream = 0x5C3E0002;
+constexpr uint64_t kSwayStream = 0x5C3E0003;
+// Postural sway: three sinusoids per axis (0.1-0.7 Hz, the band of quiet
+// standing), equal amplitudes.
+constexpr std::array<double, 3> kStandingSwayHz = {0.13, 0.31, 0.57};
+constexpr std::array<double, 3> kStandingSwayHzY = {0.17, 0.37, 0.61};
 
 // Half-width of the central difference used for velocities [s].
 constexpr double kVelocityStep_s = 0.005;
@@ -312,11 +317,18 @@ const std::vector<ScenarioInfo>& Scenarios() {
 }
 
 absl::StatusOr<std::unique_ptr<Scene>> Scene::Create(const std::string& scenario, uint64_t seed,
-                                                     int bystanders,
-                                                     double camera_half_fov_rad) {
+                                                     int bystanders, double camera_half_fov_rad,
+                                                     const BodySway& sway) {
   if (bystanders < 0 || bystanders > kMaxBystanders) {
     return absl::InvalidArgumentError(absl::StrCat("simulator.bystanders: must be in [0, ",
                                                    kMaxBystanders, "], got ", bystanders));
+  }
+  if (!(sway.walking_lateral_m >= 0.0 && sway.walking_forward_m >= 0.0 &&
+        sway.standing_rms_m >= 0.0 && sway.stride_hz > 0.0 && sway.walking_speed_mps > 0.0 &&
+        std::isfinite(sway.walking_lateral_m + sway.walking_forward_m + sway.standing_rms_m +
+                      sway.stride_hz + sway.walking_speed_mps))) {
+    return absl::InvalidArgumentError(
+        "body sway: amplitudes must be finite and >= 0, stride frequency and walking speed > 0");
   }
   if (!(camera_half_fov_rad > 0.0 && camera_half_fov_rad < kPi / 2)) {
     return absl::InvalidArgumentError(
@@ -400,6 +412,14 @@ absl::StatusOr<std::unique_ptr<Scene>> Scene::Create(const std::string& scenario
     by.side0 = rng.Uniform() < 0.5 ? 1 : -1;
     scene->bystanders_.push_back(by);
     scene->ids_.push_back(absl::StrCat("bystander-", i + 1));
+  }
+  scene->sway_ = sway;
+  for (size_t i = 0; i < scene->ids_.size(); ++i) {
+    SplitMix64 rng(DeriveSeed(seed, kSwayStream, static_cast<uint64_t>(i)));
+    SwayPhases phases;
+    phases.stride = rng.Uniform(0.0, 2.0 * kPi);
+    for (double& p : phases.standing) p = rng.Uniform(0.0, 2.0 * kPi);
+    scene->sway_phases_.push_back(phases);
   }
   return scene;
 }
@@ -489,9 +509,40 @@ Pose2 Scene::BystanderInRobot(int b, double t_s) const {
   return {a_next, face_next};
 }
 
-Pose2 Scene::PersonInWorld(int i, double t_s) const {
+Pose2 Scene::PathInWorld(int i, double t_s) const {
   if (i == 0) return operator_->At(t_s);
   return ToWorld(robot_.At(t_s), BystanderInRobot(i - 1, t_s));
+}
+
+Pose2 Scene::PersonInWorld(int i, double t_s) const {
+  Pose2 pose = PathInWorld(i, t_s);
+  if (sway_.IsNone()) return pose;
+  // The walking share and direction from the path over +/- 0.25 s: both
+  // continuous in t, so the sway fades in and out without a jump.
+  constexpr double kHalfWindow_s = 0.25;
+  const Eigen::Vector2d d =
+      PathInWorld(i, t_s + kHalfWindow_s).p - PathInWorld(i, t_s - kHalfWindow_s).p;
+  const double speed = d.norm() / (2.0 * kHalfWindow_s);
+  const double walking = std::min(1.0, speed / sway_.walking_speed_mps);
+  const SwayPhases& ph = sway_phases_[i];
+  if (walking > 0.0) {
+    const Eigen::Vector2d forward = d / d.norm();
+    const Eigen::Vector2d left(-forward.y(), forward.x());
+    const double stride = 2.0 * kPi * sway_.stride_hz * t_s + ph.stride;
+    pose.p += walking * (sway_.walking_lateral_m * std::sin(stride) * left +
+                         sway_.walking_forward_m * std::sin(2.0 * stride) * forward);
+  }
+  if (walking < 1.0 && sway_.standing_rms_m > 0.0) {
+    // Three equal sinusoids per axis: RMS = amplitude * sqrt(3 / 2).
+    const double a = sway_.standing_rms_m / std::sqrt(1.5);
+    Eigen::Vector2d s = Eigen::Vector2d::Zero();
+    for (int k = 0; k < 3; ++k) {
+      s.x() += a * std::sin(2.0 * kPi * kStandingSwayHz[k] * t_s + ph.standing[k]);
+      s.y() += a * std::sin(2.0 * kPi * kStandingSwayHzY[k] * t_s + ph.standing[3 + k]);
+    }
+    pose.p += (1.0 - walking) * s;
+  }
+  return pose;
 }
 
 SceneState Scene::StateAt(double t_s, bool with_velocity) const {

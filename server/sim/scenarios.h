@@ -27,6 +27,7 @@
 // Thread-compatible; every const method is free of side effects, so a built
 // Scene may be read from several threads at once.
 
+#include <array>
 #include <memory>
 #include <string>
 #include <vector>
@@ -189,6 +190,31 @@ struct ScenarioInfo {
 // Every built-in scenario, "default" first.
 const std::vector<ScenarioInfo>& Scenarios();
 
+// How a person's torso moves about their path's point: people do not glide
+// on rails. Walking, the body's centre sways sideways once per stride and
+// surges forwards and back once per step (twice per stride); standing, it
+// drifts in a slow postural sway. The walking share is the person's speed
+// over the path (central difference over +/- 0.25 s) relative to
+// walking_speed_mps, capped at 1, so the sway fades in and out with the
+// speed and the position stays continuous. Sums of sinusoids with phases
+// drawn per person from the scene's seed: a pure function of time, like the
+// paths. Defaults from gait and posture studies: the centre of mass moves
+// about 4 cm from side to side per stride (+/- 2 cm) at ~0.9 Hz while
+// walking at 1 m/s, its forward speed varies by about +/- 0.1 m/s at the
+// step frequency (+/- 0.9 cm), and quiet standing sways by 5-10 mm RMS.
+struct BodySway {
+  double walking_lateral_m = 0.02;  // amplitude at the stride frequency
+  double walking_forward_m = 0.009; // amplitude at the step frequency
+  double stride_hz = 0.9;
+  double walking_speed_mps = 0.5;   // full sway at and above this speed
+  double standing_rms_m = 0.006;    // per axis, over 0.1-0.7 Hz
+  // No sway: every person exactly on their path.
+  static BodySway None() { return {0.0, 0.0, 0.9, 0.5, 0.0}; }
+  bool IsNone() const {
+    return walking_lateral_m == 0.0 && walking_forward_m == 0.0 && standing_rms_m == 0.0;
+  }
+};
+
 // A scene: the robot, the operator and the bystanders of one scenario.
 class Scene {
  public:
@@ -200,7 +226,8 @@ class Scene {
   // [0, kMaxBystanders], a half field of view outside (0, pi/2).
   static absl::StatusOr<std::unique_ptr<Scene>> Create(const std::string& scenario,
                                                        uint64_t seed, int bystanders,
-                                                       double camera_half_fov_rad);
+                                                       double camera_half_fov_rad,
+                                                       const BodySway& sway = BodySway());
 
   const std::string& scenario() const { return scenario_; }
   bool robot_moves() const { return robot_.moves(); }
@@ -209,8 +236,10 @@ class Scene {
   const BystanderBehaviour& bystander_behaviour() const { return behaviour_; }
 
   RobotState Robot(double t_s) const { return robot_.At(t_s); }
-  // Person i's pose in O.
+  // Person i's pose in O: the path's point plus the body's sway.
   Pose2 PersonInWorld(int i, double t_s) const;
+  // Person i's path in O, without the sway.
+  Pose2 PathInWorld(int i, double t_s) const;
   // Everyone in R. Velocities are central differences of the positions in O
   // over +/- 5 ms (skipped, left zero, when `with_velocity` is false).
   SceneState StateAt(double t_s, bool with_velocity = true) const;
@@ -220,6 +249,11 @@ class Scene {
     double period_s;
     double phase_s;
     int side0;  // +1: the first slot starts on the left (+y), -1: on the right
+  };
+  // Phases of one person's sway sinusoids [rad].
+  struct SwayPhases {
+    double stride;
+    std::array<double, 6> standing;  // x: 3, y: 3
   };
   struct Slot {
     int64_t n;
@@ -243,6 +277,8 @@ class Scene {
   BystanderBehaviour behaviour_;
   std::vector<Bystander> bystanders_;
   std::vector<std::string> ids_;
+  BodySway sway_;
+  std::vector<SwayPhases> sway_phases_;  // one per person
 };
 
 }  // namespace tether::sim

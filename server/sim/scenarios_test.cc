@@ -195,7 +195,8 @@ TEST(SceneTest, EveryScenarioHasContinuousWalkingMotion) {
 }
 
 TEST(SceneTest, BystandersStartAndEndOutsideTheFieldOfView) {
-  auto scene = Scene::Create("default", 3, 2, kHalfFov);
+  // The paths (without the sway, so that standing still is a zero velocity).
+  auto scene = Scene::Create("default", 3, 2, kHalfFov, BodySway::None());
   ASSERT_TRUE(scene.ok());
   // Sample many times; a bystander standing still is at a side point.
   int still = 0;
@@ -209,6 +210,47 @@ TEST(SceneTest, BystandersStartAndEndOutsideTheFieldOfView) {
     }
   }
   EXPECT_GT(still, 10);
+}
+
+// The sway about the path: walking, sideways at the stride frequency and
+// forwards at the step frequency with the configured amplitudes; standing,
+// the postural sway's RMS; everyone exactly on the path with None().
+TEST(SceneTest, BodySwayHasTheGaitAndPostureAmplitudes) {
+  const BodySway sway;
+  auto scene = Scene::Create("straight_walk", 4, 1, kHalfFov, sway);
+  auto rails = Scene::Create("straight_walk", 4, 1, kHalfFov, BodySway::None());
+  ASSERT_TRUE(scene.ok() && rails.ok());
+  double lat2 = 0.0, fwd2 = 0.0, lat_max = 0.0, stand2 = 0.0;
+  int walking = 0, standing = 0;
+  for (double t = 0.0; t < 600.0; t += 0.01) {
+    const Eigen::Vector2d path = (*scene)->PathInWorld(0, t).p;
+    EXPECT_EQ(path, (*rails)->PersonInWorld(0, t).p);
+    const Eigen::Vector2d offset = (*scene)->PersonInWorld(0, t).p - path;
+    const double v_before = ((*scene)->PathInWorld(0, t).p - (*scene)->PathInWorld(0, t - 0.3).p).norm();
+    const double v_after = ((*scene)->PathInWorld(0, t + 0.3).p - path).norm();
+    if (v_before > 0.299 && v_after > 0.299) {  // walking at 1 m/s (the operator walks along x)
+      lat2 += offset.y() * offset.y();
+      fwd2 += offset.x() * offset.x();
+      lat_max = std::max(lat_max, std::abs(offset.y()));
+      ++walking;
+    } else if (v_before < 1e-9 && v_after < 1e-9) {  // standing
+      stand2 += offset.squaredNorm() / 2.0;
+      ++standing;
+    }
+  }
+  ASSERT_GT(walking, 10000);
+  ASSERT_GT(standing, 5000);
+  EXPECT_NEAR(std::sqrt(lat2 / walking), sway.walking_lateral_m / std::sqrt(2.0), 0.002);
+  EXPECT_NEAR(std::sqrt(fwd2 / walking), sway.walking_forward_m / std::sqrt(2.0), 0.001);
+  EXPECT_LE(lat_max, sway.walking_lateral_m + 1e-9);
+  EXPECT_NEAR(std::sqrt(stand2 / standing), sway.standing_rms_m, 0.3 * sway.standing_rms_m);
+  // Bad sway parameters are rejected.
+  BodySway bad;
+  bad.stride_hz = 0.0;
+  EXPECT_FALSE(Scene::Create("straight_walk", 4, 1, kHalfFov, bad).ok());
+  bad = BodySway();
+  bad.standing_rms_m = -0.01;
+  EXPECT_FALSE(Scene::Create("straight_walk", 4, 1, kHalfFov, bad).ok());
 }
 
 TEST(SceneTest, DefaultOperatorStaysInItsDistanceBand) {

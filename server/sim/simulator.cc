@@ -223,7 +223,9 @@ absl::StatusOr<std::unique_ptr<Simulator>> Simulator::Create(const config::Tethe
   sim->X_CR_ = config.camera.X_RC.inverse();
   const double half_fov =
       std::atan(0.5 * config.camera.intrinsics.width / config.camera.intrinsics.fx);
-  ASSIGN_OR_RETURN(sim->scene_, Scene::Create(sc.scenario, sc.seed, sc.bystanders, half_fov));
+  ASSIGN_OR_RETURN(sim->scene_,
+                   Scene::Create(sc.scenario, sc.seed, sc.bystanders, half_fov,
+                                 sc.body_sway ? BodySway() : BodySway::None()));
 
   sim->start_ = start_time;
   sim->end_ = sc.duration_s > 0.0 ? start_time + absl::Seconds(sc.duration_s)

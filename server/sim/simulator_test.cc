@@ -766,7 +766,9 @@ TEST(SimulatorTest, NearerPeopleOccludeFartherOnes) {
 // ---- Ground truth and the moving robot --------------------------------------------------
 
 TEST(SimulatorTest, GroundTruthDescribesEveryone) {
-  auto sim = MakeSim(MakeConfig("straight_walk", 2));
+  config::TetherConfig config = MakeConfig("straight_walk", 2);
+  config.simulator.body_sway = false;  // the operator exactly on the x axis
+  auto sim = MakeSim(config);
   const auto truths = Select<GroundTruth>(RunFor(sim.get(), 30.0));
   ASSERT_FALSE(truths.empty());
   for (const auto& [available, truth] : truths) {

@@ -31,6 +31,15 @@ void CvFilter::Predict(double dt_s, double accel_psd) {
   P_ = 0.5 * (P_ + P_.transpose());
 }
 
+void CvFilter::PredictStanding(double dt_s, double position_psd) {
+  if (!(dt_s > 0)) return;
+  x_.tail<2>().setZero();
+  const Eigen::Matrix2d pp = P_.topLeftCorner<2, 2>();
+  P_.setZero();
+  P_.topLeftCorner<2, 2>() = pp + position_psd * dt_s * Eigen::Matrix2d::Identity();
+  P_ = 0.5 * (P_ + P_.transpose());
+}
+
 absl::StatusOr<UpdateResult> CvFilter::Update(const Eigen::VectorXd& innovation,
                                               const Eigen::MatrixXd& H, const Eigen::MatrixXd& R,
                                               double gate) {

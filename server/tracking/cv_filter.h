@@ -50,6 +50,11 @@ class CvFilter {
 
   // Propagates by dt >= 0 seconds.
   void Predict(double dt_s, double accel_psd);
+  // Propagates by dt >= 0 seconds as a person standing still: the velocity
+  // is zero (mean and covariance), the position a random walk with density
+  // position_psd [m^2/s] (postural sway, shifting weight):
+  //   F = [I 0; 0 0],  Q = [position_psd dt I, 0; 0, 0].
+  void PredictStanding(double dt_s, double position_psd);
 
   // Position update. Skipped (applied = false) when the innovation's NIS
   // exceeds `gate` (pass infinity to disable). Errors on a non-PD covariance.

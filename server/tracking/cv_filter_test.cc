@@ -28,6 +28,35 @@ TEST(CvFilterTest, PredictMatchesTheClosedForm) {
   ExpectSymmetricPsd(f.P());
 }
 
+// Standing: F = [I 0; 0 0], Q = [q dt I, 0; 0, 0].
+TEST(CvFilterTest, PredictStandingZeroesTheVelocityAndWalksThePosition) {
+  Vector4 x;
+  x << 1.0, 2.0, 0.8, -0.3;
+  Matrix4 P = Matrix4::Identity() * 0.01;
+  P(0, 2) = P(2, 0) = 0.004;
+  P(1, 0) = P(0, 1) = 0.002;
+  P(2, 2) = P(3, 3) = 0.25;
+  CvFilter f = CvFilter::FromState(x, P);
+  const double q = 1e-3, dt = 0.5;
+  f.PredictStanding(dt, q);
+  EXPECT_EQ(f.position(), Eigen::Vector2d(1.0, 2.0));  // no velocity integrated
+  EXPECT_TRUE(f.velocity().isZero());
+  EXPECT_NEAR(f.P()(0, 0), 0.01 + q * dt, 1e-15);
+  EXPECT_NEAR(f.P()(1, 1), 0.01 + q * dt, 1e-15);
+  EXPECT_NEAR(f.P()(0, 1), 0.002, 1e-15);
+  EXPECT_TRUE(f.P().bottomRows<2>().isZero());
+  EXPECT_TRUE(f.P().rightCols<2>().isZero());
+  ExpectSymmetricPsd(f.P());
+  // A position update on the singular (zero-velocity) covariance works and
+  // leaves the velocity at zero.
+  auto r = f.UpdatePosition({1.1, 2.0}, Eigen::Matrix2d::Identity() * 0.01,
+                            std::numeric_limits<double>::infinity());
+  ASSERT_TRUE(r.ok()) << r.status();
+  EXPECT_TRUE(f.velocity().isZero());
+  EXPECT_GT(f.position().x(), 1.0);
+  ExpectSymmetricPsd(f.P());
+}
+
 TEST(CvFilterTest, PositionUpdateIsTheBayesProduct) {
   // With zero velocity coupling, the position update is 2-D fusion.
   CvFilter f({0.0, 0.0}, Eigen::Matrix2d::Identity() * 0.04, 1.0);

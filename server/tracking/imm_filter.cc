@@ -22,18 +22,23 @@ ImmFilter::ImmFilter(std::vector<MotionMode> modes, const Eigen::Vector2d& p,
   Combine();
 }
 
-void ImmFilter::Predict(double dt_s) {
+void ImmFilter::Predict(double dt_s, bool standing_observable) {
   const size_t n = modes_.size();
   if (n > 1 && dt_s > 0.0) {
     // Switching over dt: leave mode i with probability 1 - exp(-dt / sojourn),
-    // spread evenly over the other modes.
+    // spread evenly over the other modes (the other moving ones only when
+    // standing is not observable).
     std::vector<std::vector<double>> pi(n, std::vector<double>(n, 0.0));
     for (size_t i = 0; i < n; ++i) {
-      const double leave =
-          modes_[i].mean_sojourn_s > 0.0 ? 1.0 - std::exp(-dt_s / modes_[i].mean_sojourn_s) : 0.0;
+      std::vector<size_t> targets;
       for (size_t j = 0; j < n; ++j) {
-        pi[i][j] = i == j ? 1.0 - leave : leave / static_cast<double>(n - 1);
+        if (j != i && (standing_observable || !modes_[j].standing)) targets.push_back(j);
       }
+      double leave = modes_[i].mean_sojourn_s > 0.0 && !targets.empty()
+                         ? 1.0 - std::exp(-dt_s / modes_[i].mean_sojourn_s)
+                         : 0.0;
+      pi[i][i] = 1.0 - leave;
+      for (size_t j : targets) pi[i][j] = leave / static_cast<double>(targets.size());
     }
     // Mixing: c_j = sum_i pi_ij mu_i, mu_i|j = pi_ij mu_i / c_j.
     std::vector<double> c(n, 0.0);
@@ -43,6 +48,10 @@ void ImmFilter::Predict(double dt_s) {
     std::vector<CvFilter> mixed;
     mixed.reserve(n);
     for (size_t j = 0; j < n; ++j) {
+      if (!(c[j] > 0.0)) {  // nothing flows into mode j: it keeps its state
+        mixed.push_back(filters_[j]);
+        continue;
+      }
       Vector4 x0 = Vector4::Zero();
       for (size_t i = 0; i < n; ++i) x0 += pi[i][j] * mu_[i] / c[j] * filters_[i].x();
       Matrix4 P0 = Matrix4::Zero();
@@ -55,12 +64,19 @@ void ImmFilter::Predict(double dt_s) {
     filters_ = std::move(mixed);
     mu_ = c;
   }
-  for (size_t j = 0; j < n; ++j) filters_[j].Predict(dt_s, modes_[j].accel_psd);
+  for (size_t j = 0; j < n; ++j) {
+    if (modes_[j].standing) {
+      filters_[j].PredictStanding(dt_s, modes_[j].standing_position_psd);
+    } else {
+      filters_[j].Predict(dt_s, modes_[j].accel_psd);
+    }
+  }
   Combine();
 }
 
 template <typename UpdateFn>
-absl::StatusOr<UpdateResult> ImmFilter::UpdateModes(UpdateFn update, bool reweigh) {
+absl::StatusOr<UpdateResult> ImmFilter::UpdateModes(UpdateFn update, bool reweigh,
+                                                    bool standing_observable) {
   const size_t n = modes_.size();
   std::vector<CvFilter> updated = filters_;
   std::vector<double> log_l(n, 0.0);
@@ -76,10 +92,27 @@ absl::StatusOr<UpdateResult> ImmFilter::UpdateModes(UpdateFn update, bool reweig
   double mixture = 0.0;
   for (size_t j = 0; j < n; ++j) mixture += mu_[j] * std::exp(log_l[j] - top_l);
   if (n > 1 && reweigh) {
-    const double top = *std::max_element(log_l.begin(), log_l.end());
+    std::vector<double> weigh = log_l;
+    if (!standing_observable) {
+      // The standing modes keep their share: each weighed by the moving
+      // modes' mean likelihood.
+      const double top_w = *std::max_element(weigh.begin(), weigh.end());
+      double moving_mu = 0.0, moving_l = 0.0;
+      for (size_t j = 0; j < n; ++j) {
+        if (modes_[j].standing) continue;
+        moving_mu += mu_[j];
+        moving_l += mu_[j] * std::exp(weigh[j] - top_w);
+      }
+      if (moving_mu > 0.0 && moving_l > 0.0) {
+        for (size_t j = 0; j < n; ++j) {
+          if (modes_[j].standing) weigh[j] = top_w + std::log(moving_l / moving_mu);
+        }
+      }
+    }
+    const double top = *std::max_element(weigh.begin(), weigh.end());
     double sum = 0.0;
     for (size_t j = 0; j < n; ++j) {
-      mu_[j] *= std::exp(log_l[j] - top);
+      mu_[j] *= std::exp(weigh[j] - top);
       sum += mu_[j];
     }
     for (double& m : mu_) m = std::max(m / sum, kMinModeProbability);
@@ -112,7 +145,8 @@ absl::StatusOr<UpdateResult> ImmFilter::UpdatePosition(const Eigen::Vector2d& z,
 absl::StatusOr<UpdateResult> ImmFilter::UpdateRanges(const std::vector<Eigen::Vector2d>& anchors_O,
                                                      const Eigen::VectorXd& ranges,
                                                      const Eigen::MatrixXd& R, double gate,
-                                                     bool reweigh, RangeOrder order) {
+                                                     bool reweigh, RangeOrder order,
+                                                     bool standing_observable) {
   auto nis = RangesNis(anchors_O, ranges, R, order);
   if (!nis.ok()) return nis.status();
   const int dof = static_cast<int>(ranges.size());
@@ -122,7 +156,7 @@ absl::StatusOr<UpdateResult> ImmFilter::UpdateRanges(const std::vector<Eigen::Ve
         return f.UpdateRanges(anchors_O, ranges, R, std::numeric_limits<double>::infinity(),
                               order);
       },
-      reweigh);
+      reweigh, standing_observable);
   if (r.ok()) {
     r->nis = *nis;
     r->dof = dof;

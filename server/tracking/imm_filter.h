@@ -1,11 +1,12 @@
 #pragma once
 // Interacting multiple models (Blom and Bar-Shalom) over constant-velocity
-// Kalman filters that differ only in their white-acceleration density q: a
-// person walking steadily (or standing) needs a small q, one who starts,
-// stops or turns a large one. One mode is a plain CvFilter.
+// Kalman filters that differ in their white-acceleration density q (a person
+// walking steadily needs a small q, one who starts, stops or turns a large
+// one), and optionally standing modes (zero velocity, the position a slow
+// random walk: CvFilter::PredictStanding). One mode is a plain CvFilter.
 //
 // Each cycle: mix the modes' estimates by the Markov switching
-// probabilities over dt, predict each mode with its own q, update each with
+// probabilities over dt, predict each mode with its own model, update each with
 // the measurement (Joseph form, cv_filter.h), and reweigh the modes by their
 // measurement likelihoods. The published estimate is the moment-matched mix;
 // an update's log_likelihood is the mixture's, log sum_j mu_j L_j.
@@ -21,6 +22,10 @@ namespace tether::tracking {
 struct MotionMode {
   double accel_psd = 0.3;    // q [m^2/s^3]
   double mean_sojourn_s = 0; // expected time in the mode before switching (0 = never leaves)
+  // A standing mode (CvFilter::PredictStanding): zero velocity, the position
+  // a random walk of density standing_position_psd [m^2/s]; accel_psd unused.
+  bool standing = false;
+  double standing_position_psd = 0.0;
 };
 
 class ImmFilter {
@@ -30,18 +35,26 @@ class ImmFilter {
   ImmFilter(std::vector<MotionMode> modes, const Eigen::Vector2d& p, const Eigen::Matrix2d& cov_p,
             double velocity_sigma_mps);
 
-  void Predict(double dt_s);
+  // `standing_observable` = false: no switching into standing modes over dt
+  // (their probability can only flow out). For a track the camera does not
+  // see: two ranges from a short baseline cannot tell a person standing from
+  // one walking across the line of sight, so a walker last seen walking must
+  // not fade into a standing one there.
+  void Predict(double dt_s, bool standing_observable = true);
   // As CvFilter's; the gate applies to the mixed estimate's NIS.
   absl::StatusOr<UpdateResult> UpdatePosition(const Eigen::Vector2d& z, const Eigen::Matrix2d& R,
                                               double gate);
   // `reweigh` = false keeps the mode probabilities as the prediction left
   // them: for measurements blind to the difference between the modes (ranges
   // from a short baseline see a radial manoeuvre, not a tangential one).
+  // `standing_observable` = false leaves the standing modes' total share as
+  // it was (see Predict) and reweighs only the moving modes among themselves.
   absl::StatusOr<UpdateResult> UpdateRanges(const std::vector<Eigen::Vector2d>& anchors_O,
                                             const Eigen::VectorXd& ranges,
                                             const Eigen::MatrixXd& R, double gate,
                                             bool reweigh = true,
-                                            RangeOrder order = RangeOrder::kFirst);
+                                            RangeOrder order = RangeOrder::kFirst,
+                                            bool standing_observable = true);
   absl::StatusOr<double> PositionNis(const Eigen::Vector2d& z, const Eigen::Matrix2d& R) const;
   absl::StatusOr<double> RangesNis(const std::vector<Eigen::Vector2d>& anchors_O,
                                    const Eigen::VectorXd& ranges, const Eigen::MatrixXd& R,
@@ -64,7 +77,8 @@ class ImmFilter {
 
  private:
   template <typename UpdateFn>
-  absl::StatusOr<UpdateResult> UpdateModes(UpdateFn update, bool reweigh = true);
+  absl::StatusOr<UpdateResult> UpdateModes(UpdateFn update, bool reweigh = true,
+                                           bool standing_observable = true);
   void Combine();
 
   std::vector<MotionMode> modes_;

@@ -74,6 +74,89 @@ TEST(ImmFilterTest, ManoeuvreModeTakesOverInATurnAndHandsBack) {
   EXPECT_NEAR(sum, 1.0, 1e-12);
 }
 
+std::vector<MotionMode> ThreeModes() {
+  std::vector<MotionMode> modes = kTwoModes;
+  MotionMode standing;
+  standing.mean_sojourn_s = 4.0;
+  standing.standing = true;
+  standing.standing_position_psd = 1e-4;
+  modes.push_back(standing);
+  return modes;
+}
+
+// A person standing still, seen by the camera at 15 Hz: the standing mode
+// takes over, and the estimate settles tighter than the walking modes allow;
+// the same filter on a walker leaves the standing mode.
+TEST(ImmFilterTest, StandingModeTakesOverForAStandingPersonOnly) {
+  const Eigen::Matrix2d R = Eigen::Matrix2d::Identity() * 0.03 * 0.03;
+  const double dt = 1.0 / 15.0;
+  auto run = [&](const std::vector<MotionMode>& modes, const Eigen::Vector2d& v,
+                 ImmFilter* out) {
+    ImmFilter imm(modes, {3.0, 0.0}, Eigen::Matrix2d::Identity() * 0.01, 0.5);
+    std::mt19937 rng(21);
+    std::normal_distribution<double> n01;
+    Eigen::Vector2d p(3.0, 0.0);
+    double nees = 0.0;
+    int n = 0;
+    for (int k = 0; k < 150; ++k) {  // 10 s
+      p += v * dt;
+      imm.Predict(dt);
+      const Eigen::Vector2d z = p + Eigen::Vector2d(0.03 * n01(rng), 0.03 * n01(rng));
+      EXPECT_TRUE(imm.UpdatePosition(z, R, 1e9).ok());
+      ExpectSymmetricPsd(imm.P());
+      if (k >= 75) {
+        const Eigen::Vector2d e = imm.position() - p;
+        nees += e.dot(imm.position_cov().inverse() * e);
+        ++n;
+      }
+    }
+    *out = imm;
+    return nees / n;
+  };
+  ImmFilter three, two, walker;
+  const double nees3 = run(ThreeModes(), Eigen::Vector2d::Zero(), &three);
+  run(kTwoModes, Eigen::Vector2d::Zero(), &two);
+  EXPECT_GT(three.mode_probabilities()[2], 0.9);
+  EXPECT_LT(three.velocity().norm(), 0.01);
+  // Tighter than walking with q = 0.1 allows, and still consistent.
+  EXPECT_LT(three.position_cov().trace(), 0.5 * two.position_cov().trace());
+  EXPECT_GT(nees3, 0.5);
+  EXPECT_LT(nees3, 4.0);
+  run(ThreeModes(), Eigen::Vector2d(1.0, 0.0), &walker);
+  EXPECT_LT(walker.mode_probabilities()[2], 0.05);
+}
+
+// standing_observable = false: the prediction moves no probability into the
+// standing mode, and a range update leaves its share as it was.
+TEST(ImmFilterTest, UnobservableStandingGetsNoInflowAndKeepsItsShare) {
+  ImmFilter imm(ThreeModes(), {3.0, 0.2}, Eigen::Matrix2d::Identity() * 0.04, 1.0);
+  const double start = imm.mode_probabilities()[2];
+  for (int k = 0; k < 100; ++k) imm.Predict(0.02, /*standing_observable=*/false);
+  const double after_predict = imm.mode_probabilities()[2];
+  EXPECT_LT(after_predict, start);  // it only flows out
+  const std::vector<Eigen::Vector2d> anchors = {{0.0, -0.3}, {0.0, 0.3}};
+  const Eigen::MatrixXd R = Eigen::Matrix2d::Identity() * 0.0025;
+  Eigen::VectorXd z(2);
+  for (int i = 0; i < 2; ++i) z(i) = (Eigen::Vector2d(3.1, 0.2) - anchors[i]).norm();
+  ImmFilter observable = imm;
+  ASSERT_TRUE(imm.UpdateRanges(anchors, z, R, 1e9, true, RangeOrder::kFirst,
+                               /*standing_observable=*/false)
+                  .ok());
+  ASSERT_TRUE(observable.UpdateRanges(anchors, z, R, 1e9).ok());
+  EXPECT_NEAR(imm.mode_probabilities()[2], after_predict, 1e-12);
+  EXPECT_GT(std::abs(observable.mode_probabilities()[2] - after_predict), 1e-4);
+  // The moving modes are still reweighed among themselves.
+  double sum = 0.0;
+  for (double m : imm.mode_probabilities()) sum += m;
+  EXPECT_NEAR(sum, 1.0, 1e-12);
+  ExpectSymmetricPsd(imm.P());
+  // Observable again, the standing mode gets its inflow back.
+  ImmFilter inflow = imm;
+  const double before = inflow.mode_probabilities()[2];
+  inflow.Predict(0.5);
+  EXPECT_GT(inflow.mode_probabilities()[2], before);
+}
+
 TEST(ImmFilterTest, RangeUpdatesKeepTheCovariancePsdAndGateOnTheMix) {
   ImmFilter imm(kTwoModes, {3.0, 0.2}, Eigen::Matrix2d::Identity() * 0.25, 1.0);
   const std::vector<Eigen::Vector2d> anchors = {{0.0, -0.3}, {0.0, 0.3}};

@@ -234,8 +234,11 @@ bool Tracker::UwbFresh(absl::Time t) const {
 void Tracker::PredictAll(absl::Time t) {
   for (auto& [id, track] : state_.tracks) {
     if (t > track.time) {
-      track.filter.Predict(absl::ToDoubleSeconds(t - track.time));
-      if (track.mirror) track.mirror->Predict(absl::ToDoubleSeconds(t - track.time));
+      // Whether the camera has seen the track lately: without it, standing
+      // cannot be told from walking across the ranges' line of sight.
+      const bool seen = track.last_camera && t - *track.last_camera <= config_.tracking.camera_fresh;
+      track.filter.Predict(absl::ToDoubleSeconds(t - track.time), seen);
+      if (track.mirror) track.mirror->Predict(absl::ToDoubleSeconds(t - track.time), seen);
       track.time = t;
     }
   }
@@ -243,8 +246,16 @@ void Tracker::PredictAll(absl::Time t) {
 
 static std::vector<MotionMode> MotionModes(const config::TrackingConfig& c) {
   if (c.motion_model == config::MotionModel::kCv) return {{c.accel_psd, 0.0}};
-  return {{c.imm_steady_accel_psd, c.imm_steady_sojourn_s},
-          {c.imm_manoeuvre_accel_psd, c.imm_manoeuvre_sojourn_s}};
+  std::vector<MotionMode> modes = {{c.imm_steady_accel_psd, c.imm_steady_sojourn_s},
+                                   {c.imm_manoeuvre_accel_psd, c.imm_manoeuvre_sojourn_s}};
+  if (c.imm_standing) {
+    MotionMode standing;
+    standing.mean_sojourn_s = c.imm_standing_sojourn_s;
+    standing.standing = true;
+    standing.standing_position_psd = c.imm_standing_position_psd;
+    modes.push_back(standing);
+  }
+  return modes;
 }
 
 Tracker::Track& Tracker::NewTrack(absl::Time t, const Eigen::Vector2d& p_O,
@@ -530,10 +541,12 @@ void Tracker::ApplyUwb(const UwbRanging& r, std::vector<TrackEstimate>* changes)
         !camera_fresh && !track.mirror) {
       MaybeSplitMirror(*anchor_line, &track);
     }
-    auto res = track.filter.UpdateRanges(anchors_O, z, R, inf, reweigh, range_order);
+    auto res =
+        track.filter.UpdateRanges(anchors_O, z, R, inf, reweigh, range_order, camera_fresh);
     if (!res.ok() || !res->applied) return false;
     if (track.mirror) {
-      auto mirror_res = track.mirror->UpdateRanges(anchors_O, z, R, inf, reweigh, range_order);
+      auto mirror_res =
+          track.mirror->UpdateRanges(anchors_O, z, R, inf, reweigh, range_order, camera_fresh);
       if (mirror_res.ok() && mirror_res->applied && anchor_line) {
         WeighMirror(*anchor_line, res->log_likelihood, mirror_res->log_likelihood, &track);
       } else {

@@ -1,6 +1,7 @@
 // Kalman predict and update with fixed-size Eigen (the tracker's filter).
 #include "benchmark/benchmark.h"
 #include "server/tracking/cv_filter.h"
+#include "server/tracking/imm_filter.h"
 
 namespace tether::tracking {
 namespace {
@@ -40,6 +41,31 @@ void BM_CvPredictUpdateRangesSecondOrder(benchmark::State& state) {
   PredictUpdateRanges(state, RangeOrder::kSecond);
 }
 BENCHMARK(BM_CvPredictUpdateRangesSecondOrder);
+
+// The operator's track per UWB cycle: the IMM's mix, predict, second-order
+// range update and reweigh, with the walking modes only (state.range(0) = 0)
+// or with the standing mode too (1, the default; decisions/0004).
+void BM_ImmPredictUpdateRanges(benchmark::State& state) {
+  std::vector<MotionMode> modes = {{0.05, 4.0}, {2.0, 1.5}};
+  if (state.range(0) == 1) {
+    MotionMode standing;
+    standing.mean_sojourn_s = 4.0;
+    standing.standing = true;
+    standing.standing_position_psd = 1e-4;
+    modes.push_back(standing);
+  }
+  ImmFilter f(modes, {4.0, 1.0}, Eigen::Matrix2d::Identity() * 0.01, 1.0);
+  const std::vector<Eigen::Vector2d> anchors = {{0, -0.3}, {0, 0.3}};
+  Eigen::VectorXd z(2);
+  z << (Eigen::Vector2d(4, 1) - anchors[0]).norm(), (Eigen::Vector2d(4, 1) - anchors[1]).norm();
+  const Eigen::MatrixXd R = Eigen::MatrixXd::Identity(2, 2) * 0.0025;
+  for (auto _ : state) {
+    f.Predict(0.02);
+    auto r = f.UpdateRanges(anchors, z, R, 1e9, true, RangeOrder::kSecond);
+    benchmark::DoNotOptimize(r);
+  }
+}
+BENCHMARK(BM_ImmPredictUpdateRanges)->Arg(0)->Arg(1);
 
 }  // namespace
 }  // namespace tether::tracking
