@@ -225,6 +225,10 @@ std::optional<TargetEstimate> Tracker::Idle(absl::Time t) {
   return e;
 }
 
+bool Tracker::CameraFresh(const Track& track, absl::Time t) const {
+  return track.last_camera && t - *track.last_camera <= config_.tracking.camera_fresh;
+}
+
 bool Tracker::UwbFresh(absl::Time t) const {
   auto op = state_.tracks.find(state_.operator_track);
   return op != state_.tracks.end() && op->second.last_uwb &&
@@ -236,7 +240,7 @@ void Tracker::PredictAll(absl::Time t) {
     if (t > track.time) {
       // Whether the camera has seen the track lately: without it, standing
       // cannot be told from walking across the ranges' line of sight.
-      const bool seen = track.last_camera && t - *track.last_camera <= config_.tracking.camera_fresh;
+      const bool seen = CameraFresh(track, t);
       track.filter.Predict(absl::ToDoubleSeconds(t - track.time), seen);
       if (track.mirror) track.mirror->Predict(absl::ToDoubleSeconds(t - track.time), seen);
       track.time = t;
@@ -518,9 +522,6 @@ void Tracker::ApplyUwb(const UwbRanging& r, std::vector<TrackEstimate>* changes)
     auto nis = track.filter.RangesNis(anchors_O, z, range_cov_for(track), range_order);
     return nis.ok() ? *nis : std::numeric_limits<double>::infinity();
   };
-  const auto camera_fresh_at = [&](const Track& track) {
-    return track.last_camera && t - *track.last_camera <= config_.tracking.camera_fresh;
-  };
   auto update = [&](Track& track) -> bool {
     if (config_.tracking.uwb_update == config::UwbUpdate::kClosedForm) {
       if (!fix) return false;
@@ -532,7 +533,7 @@ void Tracker::ApplyUwb(const UwbRanging& r, std::vector<TrackEstimate>* changes)
       auto res = track.filter.UpdatePosition(g.mean, g.cov, std::numeric_limits<double>::infinity());
       return res.ok() && res->applied;
     }
-    const bool camera_fresh = camera_fresh_at(track);
+    const bool camera_fresh = CameraFresh(track, t);
     const Eigen::MatrixXd R = range_cov_for(track);
     const bool reweigh = camera_fresh || config_.tracking.imm_reweigh_on_uwb_alone;
     const double inf = std::numeric_limits<double>::infinity();
@@ -629,10 +630,10 @@ void Tracker::ApplyUwb(const UwbRanging& r, std::vector<TrackEstimate>* changes)
     // mirror, the front/back rule): after kSwitchCycles cycles the
     // operator moves to it, unless its face or body says it is someone else.
     const uint64_t seen_id =
-        camera_fresh_at(op->second) || anchors.size() != 2
+        CameraFresh(op->second, t) || anchors.size() != 2
             ? 0
             : best_agreeing([&](const Track& track) {
-                return camera_fresh_at(track) && !known_other(track) &&
+                return CameraFresh(track, t) && !known_other(track) &&
                        track.status != TrackEstimate::Status::kTentative;
               });
     if (seen_id == 0) {
@@ -732,7 +733,7 @@ void Tracker::UpdateFollower(absl::Time t) {
   } else {
     Track& track = op->second;
     const bool uwb = track.last_uwb && t - *track.last_uwb <= config_.tracking.uwb_fresh;
-    const bool cam = track.last_camera && t - *track.last_camera <= config_.tracking.camera_fresh;
+    const bool cam = CameraFresh(track, t);
     const bool seen_now = track.last_camera && *track.last_camera == t;
     // Back in view after a gap: re-confirm identity before following by camera.
     if (seen_now && !state_.reacquiring && state_.follower != TargetState::kTracking &&

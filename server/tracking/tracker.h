@@ -156,6 +156,8 @@ class Tracker {
   void PredictAll(absl::Time t);
   // The operator's track had a UWB update within TrackingConfig::uwb_fresh of t.
   bool UwbFresh(absl::Time t) const;
+  // The camera saw `track` within TrackingConfig::camera_fresh of t.
+  bool CameraFresh(const Track& track, absl::Time t) const;
   void Lifecycle(absl::Time t, std::vector<TrackEstimate>* changes);
   void UpdateFollower(absl::Time t);
   TargetEstimate MakeTarget(absl::Time t, bool revision = false);
