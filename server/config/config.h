@@ -32,10 +32,8 @@ struct SimulatorConfig {
   double realtime_factor = 1.0;      // 1 = wall-clock pace; 0 = as fast as possible
   double duration_s = 0.0;           // 0 = loop forever
   // People's torsos sway about their paths (gait and posture, sim::BodySway);
-  // false = everyone exactly on their path. Off by default for now: with it,
-  // one `behind` seed of twelve loses the front/back side for 1.5 s
-  // (decisions/0004, 2026-12-21).
-  bool body_sway = false;
+  // false = everyone exactly on their path (decisions/0004, 2026-12-23).
+  bool body_sway = true;
 };
 
 // TLS for the gRPC port: server certificate and key (PEM); with a client CA,
@@ -165,6 +163,12 @@ struct TrackingConfig {
   double imm_manoeuvre_accel_psd = 2.0;
   double imm_steady_sojourn_s = 4.0;      // mean time in a mode before switching
   double imm_manoeuvre_sojourn_s = 1.5;
+  // A third walking mode for smooth walking (a person keeping pace with a
+  // moving robot, a long straight walk): a density well below the steady
+  // one's, left quickly (decisions/0004, 2026-12-23).
+  bool imm_smooth = true;
+  double imm_smooth_accel_psd = 0.001;
+  double imm_smooth_sojourn_s = 4.0;
   // A third mode for a person standing still: zero velocity, the position a
   // random walk of imm_standing_position_psd [m^2/s] (decisions/0004,
   // 2026-12-21).

@@ -706,8 +706,11 @@ tracking:
   imm_standing: false
   imm_standing_position_psd: 0.0004
   imm_standing_sojourn_s: 6
+  imm_smooth: false
+  imm_smooth_accel_psd: 0.002
+  imm_smooth_sojourn_s: 3
 simulator:
-  body_sway: true
+  body_sway: false
 identity:
   face_threshold: 0.4
   body_slope: 6
@@ -723,9 +726,15 @@ identity:
   EXPECT_FALSE(c->tracking.imm_standing);
   EXPECT_DOUBLE_EQ(c->tracking.imm_standing_position_psd, 0.0004);
   EXPECT_DOUBLE_EQ(c->tracking.imm_standing_sojourn_s, 6.0);
-  EXPECT_TRUE(c->simulator.body_sway);
+  EXPECT_FALSE(c->tracking.imm_smooth);
+  EXPECT_DOUBLE_EQ(c->tracking.imm_smooth_accel_psd, 0.002);
+  EXPECT_DOUBLE_EQ(c->tracking.imm_smooth_sojourn_s, 3.0);
+  EXPECT_FALSE(c->simulator.body_sway);
   EXPECT_TRUE(DefaultConfig().tracking.imm_standing);
-  EXPECT_FALSE(DefaultConfig().simulator.body_sway);
+  EXPECT_TRUE(DefaultConfig().tracking.imm_smooth);
+  EXPECT_TRUE(DefaultConfig().simulator.body_sway);
+  EXPECT_THAT(Problems("tracking: {imm_smooth_accel_psd: -1}\n"),
+              ElementsAre(Problem(1, 34, "tracking.imm_smooth_accel_psd", "must be > 0")));
   EXPECT_THAT(Problems("tracking: {imm_standing_position_psd: 0}\n"),
               ElementsAre(Problem(1, 39, "tracking.imm_standing_position_psd", "must be > 0")));
   EXPECT_THAT(Problems("simulator: {body_sway: maybe}\n"),

@@ -22,6 +22,11 @@ constexpr uint64_t kSwayStream = 0x5C3E0003;
 constexpr std::array<double, 3> kStandingSwayHz = {0.13, 0.31, 0.57};
 constexpr std::array<double, 3> kStandingSwayHzY = {0.17, 0.37, 0.61};
 
+// A walker starting or stopping reaches (leaves) walking speed within two or
+// three steps, about a second at 1 m/s: the operators' paths speed up and
+// slow down at this acceleration where they stand [m/s^2].
+constexpr double kGaitAccelMps2 = 1.0;
+
 // Half-width of the central difference used for velocities [s].
 constexpr double kVelocityStep_s = 0.005;
 
@@ -118,7 +123,8 @@ TimedPath::TimedPath(std::vector<Knot> knots, bool loop) : knots_(std::move(knot
   }
 }
 
-TimedPath TimedPath::Polyline(const std::vector<Waypoint>& waypoints, bool loop) {
+TimedPath TimedPath::Polyline(const std::vector<Waypoint>& waypoints, bool loop,
+                              double accel_mps2) {
   std::vector<Knot> knots;
   double t = 0.0;
   knots.push_back({t, waypoints[0].p});
@@ -128,18 +134,55 @@ TimedPath TimedPath::Polyline(const std::vector<Waypoint>& waypoints, bool loop)
       knots.push_back({t, w.p});
     }
   };
-  auto walk = [&](const Waypoint& from, const Waypoint& to) {
+  // A leg walked at `to.speed_mps`; with accel_mps2 > 0 a leg that starts
+  // (ends) standing speeds up from (slows down to) rest at that acceleration,
+  // a trapezoidal speed profile (triangular on a short leg), sampled every
+  // kRampStep_s.
+  auto walk = [&](const Waypoint& from, const Waypoint& to, bool from_rest, bool to_rest) {
     const double d = (to.p - from.p).norm();
     if (d <= 0.0) return;
-    t += d / to.speed_mps;
+    const double a = accel_mps2;
+    if (!(a > 0.0) || (!from_rest && !to_rest)) {
+      t += d / to.speed_mps;
+      knots.push_back({t, to.p});
+      return;
+    }
+    const int ramps = (from_rest ? 1 : 0) + (to_rest ? 1 : 0);
+    // Peak speed: the cruise speed, or less where the ramps would overlap.
+    const double v = std::min(to.speed_mps, std::sqrt(2.0 * a * d / ramps));
+    const double t_ramp = v / a, d_ramp = 0.5 * v * t_ramp;
+    const double t_in = from_rest ? t_ramp : 0.0, t_out = to_rest ? t_ramp : 0.0;
+    const double t_cruise = (d - ramps * d_ramp) / v;
+    const double total = t_in + t_cruise + t_out;
+    auto arc = [&](double u) {  // distance walked u seconds into the leg
+      if (u < t_in) return 0.5 * a * u * u;
+      const double d_in = from_rest ? d_ramp : 0.0;
+      if (u < t_in + t_cruise) return d_in + v * (u - t_in);
+      const double w = total - u;  // time left
+      return to_rest ? d - 0.5 * a * w * w : d_in + v * (u - t_in);
+    };
+    constexpr double kRampStep_s = 0.02;
+    const Eigen::Vector2d dir = (to.p - from.p) / d;
+    const double t0 = t;
+    auto sample = [&](double u) { knots.push_back({t0 + u, from.p + dir * arc(u)}); };
+    for (double u = kRampStep_s; u < t_in; u += kRampStep_s) sample(u);
+    if (t_in > 0.0) sample(t_in);
+    if (t_out > 0.0 && t_cruise > 0.0) sample(t_in + t_cruise);
+    for (double u = t_in + t_cruise + kRampStep_s; u < total; u += kRampStep_s) sample(u);
+    t = t0 + total;
     knots.push_back({t, to.p});
   };
+  auto standing = [&](size_t i) { return waypoints[i].dwell_s > 0.0; };
   dwell(waypoints[0]);
-  for (size_t i = 1; i < waypoints.size(); ++i) {
-    walk(waypoints[i - 1], waypoints[i]);
+  const size_t n = waypoints.size();
+  for (size_t i = 1; i < n; ++i) {
+    // The walk starts from rest at the first waypoint unless the path loops
+    // through it without stopping.
+    const bool from_rest = standing(i - 1) || (i == 1 && !loop);
+    walk(waypoints[i - 1], waypoints[i], from_rest, standing(i) || (i + 1 == n && !loop));
     dwell(waypoints[i]);
   }
-  if (loop) walk(waypoints.back(), waypoints[0]);
+  if (loop) walk(waypoints.back(), waypoints[0], standing(n - 1), standing(0));
   return TimedPath(std::move(knots), loop);
 }
 
@@ -351,10 +394,10 @@ absl::StatusOr<std::unique_ptr<Scene>> Scene::Create(const std::string& scenario
         1.0));
   } else if (scenario == kStraightWalk) {
     scene->operator_ = std::make_unique<TimedPath>(TimedPath::Polyline(
-        {{V(1.5, 0.0), 1.0, 2.0}, {V(6.0, 0.0), 1.0, 2.0}}, /*loop=*/true));
+        {{V(1.5, 0.0), 1.0, 2.0}, {V(6.0, 0.0), 1.0, 2.0}}, /*loop=*/true, kGaitAccelMps2));
   } else if (scenario == kCrossing) {
     scene->operator_ = std::make_unique<TimedPath>(TimedPath::Polyline(
-        {{V(3.6, -0.8), 0.5, 3.0}, {V(4.4, 0.8), 0.5, 3.0}}, /*loop=*/true));
+        {{V(3.6, -0.8), 0.5, 3.0}, {V(4.4, 0.8), 0.5, 3.0}}, /*loop=*/true, kGaitAccelMps2));
     b.period_min_s = 9.0;
     b.period_max_s = 13.0;
     b.max_depth_m = 3.5;
@@ -366,7 +409,7 @@ absl::StatusOr<std::unique_ptr<Scene>> Scene::Create(const std::string& scenario
          {V(3.0, 4.2), 1.0, 4.0},
          {V(3.0, 0.0), 1.0, 3.0},
          {V(3.0, -4.2), 1.0, 4.0}},
-        /*loop=*/true));
+        /*loop=*/true, kGaitAccelMps2));
     // Bystanders wait further out, off the line from the robot to the operator
     // standing at the side.
     b.side_margin_m = 2.5;
@@ -379,7 +422,7 @@ absl::StatusOr<std::unique_ptr<Scene>> Scene::Create(const std::string& scenario
   } else if (scenario == kObstruction) {
     scene->operator_ = std::make_unique<TimedPath>(TimedPath::Polyline(
         {{V(3.0, 0.3), 0.6, 8.0}, {V(4.2, -0.6), 0.6, 8.0}, {V(3.6, 0.9), 0.6, 8.0}},
-        /*loop=*/true));
+        /*loop=*/true, kGaitAccelMps2));
     b.kind = BystanderBehaviour::Kind::kStand;
     b.period_min_s = 24.0;
     b.period_max_s = 32.0;

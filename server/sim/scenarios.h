@@ -93,8 +93,12 @@ class TimedPath final : public Trajectory {
   // Starts at waypoints[0] (its speed is the speed of the closing leg when
   // `loop`), dwells, walks to the next ... With `loop` the path walks back to
   // waypoints[0] and repeats; otherwise it stays at the last waypoint.
-  // Requires at least one waypoint and positive speeds.
-  static TimedPath Polyline(const std::vector<Waypoint>& waypoints, bool loop);
+  // Requires at least one waypoint and positive speeds. With accel_mps2 > 0
+  // the walk speeds up from rest and slows down to rest at that acceleration
+  // where it starts or ends standing (a dwell, or the ends of a path that does
+  // not loop); 0 = the speed jumps.
+  static TimedPath Polyline(const std::vector<Waypoint>& waypoints, bool loop,
+                            double accel_mps2 = 0.0);
   // A closed uniform Catmull-Rom spline through `control` (at least 3 points),
   // walked at constant speed, sampled every ~2 cm.
   static TimedPath SmoothLoop(const std::vector<Eigen::Vector2d>& control, double speed_mps);

@@ -63,6 +63,32 @@ TEST(TimedPathTest, PolylineTimingAndYaw) {
   EXPECT_TRUE(path.At(6.5 - 18.5).p.isApprox(path.At(6.5).p, 1e-9));
 }
 
+TEST(TimedPathTest, PolylineRampsSpeedUpAndSlowDownAtTheGivenAcceleration) {
+  const double a = 1.0;
+  const TimedPath path = TimedPath::Polyline(
+      {{Eigen::Vector2d(0.0, 0.0), 1.0, 2.0}, {Eigen::Vector2d(4.0, 0.0), 1.0, 2.0},
+       {Eigen::Vector2d(4.0, 0.4), 1.0, 1.0}},
+      /*loop=*/false, a);
+  auto speed = [&](double t) { return (path.At(t + 1e-4).p - path.At(t - 1e-4).p).norm() / 2e-4; };
+  // 4 m from rest to rest at 1 m/s: 0.5 m up to speed in 1 s, 3 m cruising, 0.5 m down.
+  EXPECT_NEAR(speed(2.5), 0.5, 0.02);  // half a second into the ramp
+  EXPECT_NEAR(path.At(3.0).p.x(), 0.5, 1e-3);
+  EXPECT_NEAR(speed(3.5), 1.0, 1e-6);
+  EXPECT_NEAR(speed(5.5), 1.0, 1e-6);
+  EXPECT_NEAR(path.At(6.0).p.x(), 3.5, 1e-3);
+  EXPECT_NEAR(speed(6.5), 0.5, 0.02);
+  EXPECT_TRUE(path.At(7.0).p.isApprox(Eigen::Vector2d(4.0, 0.0)));
+  EXPECT_LT(speed(7.0 + 1.0), 1e-9);  // dwelling
+  // 0.4 m is too short to reach 1 m/s: a triangle up to sqrt(a d) in 2 sqrt(d / a).
+  const double t_leg = 2.0 * std::sqrt(0.4 / a);
+  EXPECT_NEAR(speed(9.0 + t_leg / 2), std::sqrt(a * 0.4), 0.03);
+  EXPECT_TRUE(path.At(9.0 + t_leg).p.isApprox(Eigen::Vector2d(4.0, 0.4), 1e-9));
+  // The speed never jumps: no step over 0.02 s changes it by more than a * 0.02 (+ sampling).
+  for (double t = 0.01; t < 12.0; t += 0.01) {
+    EXPECT_LT(std::abs(speed(t + 0.01) - speed(t)), a * 0.01 + 0.021) << t;
+  }
+}
+
 TEST(TimedPathTest, NonLoopingPathHoldsItsEnd) {
   const TimedPath path = TimedPath::Polyline(
       {{Eigen::Vector2d(0.0, 0.0), 1.0, 0.0}, {Eigen::Vector2d(0.0, 2.0), 1.0, 0.0}}, false);

@@ -779,13 +779,15 @@ TEST(SimulatorTest, GroundTruthDescribesEveryone) {
     EXPECT_FALSE(truth.people[2].is_operator);
     EXPECT_EQ(truth.people[2].id, "bystander-2");
     EXPECT_TRUE(truth.p_OR.isZero());
-    // The operator walks along the x axis at 1 m/s or stands.
+    // The operator walks along the x axis at 1 m/s or stands, and speeds up
+    // and slows down at 1 m/s^2 (within 0.5 m of the ends).
     const GroundTruth::Person& op = truth.people[0];
     EXPECT_NEAR(op.p_R.y(), 0.0, 1e-9);
     const double speed = op.v_R.norm();
+    EXPECT_LE(speed, 1.0 + 1e-6);
     EXPECT_TRUE(std::abs(speed - 1.0) < 1e-6 || speed < 1e-6 ||
-                (op.p_R.x() < 1.51 || op.p_R.x() > 5.99))
-        << speed;
+                (op.p_R.x() < 2.01 || op.p_R.x() > 5.49))
+        << speed << " at x = " << op.p_R.x();
   }
 }
 

@@ -22,21 +22,26 @@ ImmFilter::ImmFilter(std::vector<MotionMode> modes, const Eigen::Vector2d& p,
   Combine();
 }
 
-void ImmFilter::Predict(double dt_s, bool standing_observable) {
+void ImmFilter::Predict(double dt_s, bool quiet_observable) {
   const size_t n = modes_.size();
   if (n > 1 && dt_s > 0.0) {
     // Switching over dt: leave mode i with probability 1 - exp(-dt / sojourn),
     // spread evenly over the other modes (the other moving ones only when
-    // standing is not observable).
+    // the quiet ones are not observable).
     std::vector<std::vector<double>> pi(n, std::vector<double>(n, 0.0));
     for (size_t i = 0; i < n; ++i) {
       std::vector<size_t> targets;
       for (size_t j = 0; j < n; ++j) {
-        if (j != i && (standing_observable || !modes_[j].standing)) targets.push_back(j);
+        // No switch between two quiet modes: a person standing starts to
+        // walk, and one walking smoothly changes pace, before the other.
+        if (j == i || (modes_[i].quiet() && modes_[j].quiet())) continue;
+        if (quiet_observable || !modes_[j].quiet()) targets.push_back(j);
       }
       double leave = modes_[i].mean_sojourn_s > 0.0 && !targets.empty()
                          ? 1.0 - std::exp(-dt_s / modes_[i].mean_sojourn_s)
                          : 0.0;
+      // A walking mode that only the camera can confirm does not outlast it.
+      if (!quiet_observable && modes_[i].needs_camera && !targets.empty()) leave = 1.0;
       pi[i][i] = 1.0 - leave;
       for (size_t j : targets) pi[i][j] = leave / static_cast<double>(targets.size());
     }
@@ -76,7 +81,7 @@ void ImmFilter::Predict(double dt_s, bool standing_observable) {
 
 template <typename UpdateFn>
 absl::StatusOr<UpdateResult> ImmFilter::UpdateModes(UpdateFn update, bool reweigh,
-                                                    bool standing_observable) {
+                                                    bool quiet_observable) {
   const size_t n = modes_.size();
   std::vector<CvFilter> updated = filters_;
   std::vector<double> log_l(n, 0.0);
@@ -93,19 +98,19 @@ absl::StatusOr<UpdateResult> ImmFilter::UpdateModes(UpdateFn update, bool reweig
   for (size_t j = 0; j < n; ++j) mixture += mu_[j] * std::exp(log_l[j] - top_l);
   if (n > 1 && reweigh) {
     std::vector<double> weigh = log_l;
-    if (!standing_observable) {
-      // The standing modes keep their share: each weighed by the moving
-      // modes' mean likelihood.
+    if (!quiet_observable) {
+      // The quiet modes keep their share: each weighed by the other modes'
+      // mean likelihood.
       const double top_w = *std::max_element(weigh.begin(), weigh.end());
       double moving_mu = 0.0, moving_l = 0.0;
       for (size_t j = 0; j < n; ++j) {
-        if (modes_[j].standing) continue;
+        if (modes_[j].quiet()) continue;
         moving_mu += mu_[j];
         moving_l += mu_[j] * std::exp(weigh[j] - top_w);
       }
       if (moving_mu > 0.0 && moving_l > 0.0) {
         for (size_t j = 0; j < n; ++j) {
-          if (modes_[j].standing) weigh[j] = top_w + std::log(moving_l / moving_mu);
+          if (modes_[j].quiet()) weigh[j] = top_w + std::log(moving_l / moving_mu);
         }
       }
     }
@@ -146,7 +151,7 @@ absl::StatusOr<UpdateResult> ImmFilter::UpdateRanges(const std::vector<Eigen::Ve
                                                      const Eigen::VectorXd& ranges,
                                                      const Eigen::MatrixXd& R, double gate,
                                                      bool reweigh, RangeOrder order,
-                                                     bool standing_observable) {
+                                                     bool quiet_observable) {
   auto nis = RangesNis(anchors_O, ranges, R, order);
   if (!nis.ok()) return nis.status();
   const int dof = static_cast<int>(ranges.size());
@@ -156,7 +161,7 @@ absl::StatusOr<UpdateResult> ImmFilter::UpdateRanges(const std::vector<Eigen::Ve
         return f.UpdateRanges(anchors_O, ranges, R, std::numeric_limits<double>::infinity(),
                               order);
       },
-      reweigh, standing_observable);
+      reweigh, quiet_observable);
   if (r.ok()) {
     r->nis = *nis;
     r->dof = dof;
@@ -167,6 +172,17 @@ absl::StatusOr<UpdateResult> ImmFilter::UpdateRanges(const std::vector<Eigen::Ve
 absl::StatusOr<double> ImmFilter::PositionNis(const Eigen::Vector2d& z,
                                               const Eigen::Matrix2d& R) const {
   return CvFilter::FromState(x_, P_).PositionNis(z, R);
+}
+
+absl::StatusOr<double> ImmFilter::BestModePositionNis(const Eigen::Vector2d& z,
+                                                      const Eigen::Matrix2d& R) const {
+  absl::StatusOr<double> best = PositionNis(z, R);
+  if (!best.ok()) return best;
+  for (const CvFilter& f : filters_) {
+    absl::StatusOr<double> nis = f.PositionNis(z, R);
+    if (nis.ok()) best = std::min(*best, *nis);
+  }
+  return best;
 }
 
 absl::StatusOr<double> ImmFilter::RangesNis(const std::vector<Eigen::Vector2d>& anchors_O,

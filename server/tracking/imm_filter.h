@@ -26,6 +26,11 @@ struct MotionMode {
   // a random walk of density standing_position_psd [m^2/s]; accel_psd unused.
   bool standing = false;
   double standing_position_psd = 0.0;
+  // A quiet mode (every standing one, and a walking one with so small a
+  // density that two ranges cannot tell it from walking across the line of
+  // sight): only the camera can confirm it (see Predict's quiet_observable).
+  bool needs_camera = false;
+  bool quiet() const { return standing || needs_camera; }
 };
 
 class ImmFilter {
@@ -35,27 +40,35 @@ class ImmFilter {
   ImmFilter(std::vector<MotionMode> modes, const Eigen::Vector2d& p, const Eigen::Matrix2d& cov_p,
             double velocity_sigma_mps);
 
-  // `standing_observable` = false: no switching into standing modes over dt
-  // (their probability can only flow out). For a track the camera does not
-  // see: two ranges from a short baseline cannot tell a person standing from
-  // one walking across the line of sight, so a walker last seen walking must
-  // not fade into a standing one there.
-  void Predict(double dt_s, bool standing_observable = true);
+  // `quiet_observable` = false: no switching into quiet modes over dt
+  // (MotionMode::quiet(); their probability can only flow out). For a track
+  // the camera does not see: two ranges from a short baseline cannot tell a
+  // person standing, or walking a smooth line, from one walking across the
+  // line of sight, so a walker last seen walking must not fade into a quiet
+  // mode there.
+  void Predict(double dt_s, bool quiet_observable = true);
   // As CvFilter's; the gate applies to the mixed estimate's NIS.
   absl::StatusOr<UpdateResult> UpdatePosition(const Eigen::Vector2d& z, const Eigen::Matrix2d& R,
                                               double gate);
   // `reweigh` = false keeps the mode probabilities as the prediction left
   // them: for measurements blind to the difference between the modes (ranges
   // from a short baseline see a radial manoeuvre, not a tangential one).
-  // `standing_observable` = false leaves the standing modes' total share as
-  // it was (see Predict) and reweighs only the moving modes among themselves.
+  // `quiet_observable` = false leaves the quiet modes' total share as it
+  // was (see Predict) and reweighs only the other modes among themselves.
   absl::StatusOr<UpdateResult> UpdateRanges(const std::vector<Eigen::Vector2d>& anchors_O,
                                             const Eigen::VectorXd& ranges,
                                             const Eigen::MatrixXd& R, double gate,
                                             bool reweigh = true,
                                             RangeOrder order = RangeOrder::kFirst,
-                                            bool standing_observable = true);
+                                            bool quiet_observable = true);
   absl::StatusOr<double> PositionNis(const Eigen::Vector2d& z, const Eigen::Matrix2d& R) const;
+  // The fix's NIS under the mode that explains it best (or the mix, if that
+  // is lower), for the camera's association: a person who starts to walk
+  // while the standing mode holds nearly all the weight is inside the
+  // manoeuvring mode's gate before the mix's, and a gate on the mix alone
+  // would shut out the very detections that move the weight.
+  absl::StatusOr<double> BestModePositionNis(const Eigen::Vector2d& z,
+                                             const Eigen::Matrix2d& R) const;
   absl::StatusOr<double> RangesNis(const std::vector<Eigen::Vector2d>& anchors_O,
                                    const Eigen::VectorXd& ranges, const Eigen::MatrixXd& R,
                                    RangeOrder order = RangeOrder::kFirst) const;
@@ -78,7 +91,7 @@ class ImmFilter {
  private:
   template <typename UpdateFn>
   absl::StatusOr<UpdateResult> UpdateModes(UpdateFn update, bool reweigh = true,
-                                           bool standing_observable = true);
+                                           bool quiet_observable = true);
   void Combine();
 
   std::vector<MotionMode> modes_;

@@ -126,12 +126,12 @@ TEST(ImmFilterTest, StandingModeTakesOverForAStandingPersonOnly) {
   EXPECT_LT(walker.mode_probabilities()[2], 0.05);
 }
 
-// standing_observable = false: the prediction moves no probability into the
+// quiet_observable = false: the prediction moves no probability into the
 // standing mode, and a range update leaves its share as it was.
 TEST(ImmFilterTest, UnobservableStandingGetsNoInflowAndKeepsItsShare) {
   ImmFilter imm(ThreeModes(), {3.0, 0.2}, Eigen::Matrix2d::Identity() * 0.04, 1.0);
   const double start = imm.mode_probabilities()[2];
-  for (int k = 0; k < 100; ++k) imm.Predict(0.02, /*standing_observable=*/false);
+  for (int k = 0; k < 100; ++k) imm.Predict(0.02, /*quiet_observable=*/false);
   const double after_predict = imm.mode_probabilities()[2];
   EXPECT_LT(after_predict, start);  // it only flows out
   const std::vector<Eigen::Vector2d> anchors = {{0.0, -0.3}, {0.0, 0.3}};
@@ -140,7 +140,7 @@ TEST(ImmFilterTest, UnobservableStandingGetsNoInflowAndKeepsItsShare) {
   for (int i = 0; i < 2; ++i) z(i) = (Eigen::Vector2d(3.1, 0.2) - anchors[i]).norm();
   ImmFilter observable = imm;
   ASSERT_TRUE(imm.UpdateRanges(anchors, z, R, 1e9, true, RangeOrder::kFirst,
-                               /*standing_observable=*/false)
+                               /*quiet_observable=*/false)
                   .ok());
   ASSERT_TRUE(observable.UpdateRanges(anchors, z, R, 1e9).ok());
   EXPECT_NEAR(imm.mode_probabilities()[2], after_predict, 1e-12);
@@ -155,6 +155,102 @@ TEST(ImmFilterTest, UnobservableStandingGetsNoInflowAndKeepsItsShare) {
   const double before = inflow.mode_probabilities()[2];
   inflow.Predict(0.5);
   EXPECT_GT(inflow.mode_probabilities()[2], before);
+}
+
+// steady, manoeuvre, smooth (needs the camera), standing.
+std::vector<MotionMode> FourModes() {
+  std::vector<MotionMode> modes = kTwoModes;
+  MotionMode smooth{0.001, 4.0};
+  smooth.needs_camera = true;
+  modes.push_back(smooth);
+  MotionMode standing;
+  standing.mean_sojourn_s = 4.0;
+  standing.standing = true;
+  standing.standing_position_psd = 1e-4;
+  modes.push_back(standing);
+  return modes;
+}
+
+// Row `from` of the switching matrix over dt, as imm_filter.h states the
+// rules: leave with 1 - exp(-dt / sojourn), evenly into the allowed modes.
+std::vector<double> SwitchRow(size_t from, double dt, bool quiet_observable) {
+  const std::vector<MotionMode> modes = FourModes();
+  std::vector<double> row;
+  const MotionMode& m = modes[from];
+  double leave = 1.0 - std::exp(-dt / m.mean_sojourn_s);
+  std::vector<size_t> targets;
+  for (size_t j = 0; j < modes.size(); ++j) {
+    if (j == from || (m.quiet() && modes[j].quiet())) continue;
+    if (quiet_observable || !modes[j].quiet()) targets.push_back(j);
+  }
+  if (!quiet_observable && m.needs_camera) leave = 1.0;
+  row.assign(modes.size(), 0.0);
+  row[from] = 1.0 - leave;
+  for (size_t j : targets) row[j] = leave / targets.size();
+  return row;
+}
+
+TEST(ImmFilterTest, QuietModesSwitchOnlyThroughTheWalkingOnesAndTheSmoothOneNeedsTheCamera) {
+  const double dt = 0.1;
+  // From the uniform start one prediction gives mu_j = (1/4) sum_i pi_ij.
+  for (bool observable : {true, false}) {
+    ImmFilter imm(FourModes(), {3.0, 0.2}, Eigen::Matrix2d::Identity() * 0.04, 1.0);
+    imm.Predict(dt, observable);
+    std::vector<double> expected(4, 0.0);
+    for (size_t i = 0; i < 4; ++i) {
+      const std::vector<double> row = SwitchRow(i, dt, observable);
+      double sum = 0.0;
+      for (size_t j = 0; j < 4; ++j) {
+        expected[j] += 0.25 * row[j];
+        sum += row[j];
+      }
+      EXPECT_NEAR(sum, 1.0, 1e-12) << "row " << i;
+    }
+    for (size_t j = 0; j < 4; ++j) {
+      EXPECT_NEAR(imm.mode_probabilities()[j], expected[j], 1e-12)
+          << "mode " << j << " observable " << observable;
+    }
+  }
+  // Unobserved, the smooth mode empties into the walking modes at once.
+  ImmFilter unseen(FourModes(), {3.0, 0.2}, Eigen::Matrix2d::Identity() * 0.04, 1.0);
+  unseen.Predict(dt, /*quiet_observable=*/false);
+  EXPECT_EQ(unseen.mode_probabilities()[2], 0.0);
+}
+
+// A person starts to walk while the standing mode holds the weight: a
+// walking mode explains the fixes far better than the mix, and
+// BestModePositionNis, the smallest of the modes' and the mix's NIS, says so.
+TEST(ImmFilterTest, BestModeNisIsTheSmallestOfTheModesAndTheMix) {
+  ImmFilter imm(FourModes(), {3.0, 0.2}, Eigen::Matrix2d::Identity() * 0.04, 1.0);
+  const Eigen::Matrix2d R = Eigen::Matrix2d::Identity() * 0.03 * 0.03;
+  std::mt19937 rng(3);
+  std::normal_distribution<double> n01;
+  for (int k = 0; k < 150; ++k) {  // 10 s standing at 15 Hz
+    imm.Predict(1.0 / 15);
+    const Eigen::Vector2d z = Eigen::Vector2d(3.0, 0.2) + 0.03 * Eigen::Vector2d(n01(rng), n01(rng));
+    ASSERT_TRUE(imm.UpdatePosition(z, R, 1e9).ok());
+  }
+  ASSERT_GT(imm.mode_probabilities()[3], 0.7);  // standing
+  // Then starts to walk sideways at 1 m/s^2 (up to 0.5 m/s), fixes without noise.
+  double worst_mix = 0.0, best_there = 0.0;
+  for (int k = 1; k <= 15; ++k) {
+    const double t = k / 15.0;
+    const double y = t < 0.5 ? 0.5 * t * t : 0.125 + 0.5 * (t - 0.5);
+    const Eigen::Vector2d z(3.0, 0.2 + y);
+    imm.Predict(1.0 / 15);
+    const double mix = *imm.PositionNis(z, R);
+    const double best = *imm.BestModePositionNis(z, R);
+    EXPECT_LE(best, mix);
+    if (mix > worst_mix) {
+      worst_mix = mix;
+      best_there = best;
+    }
+    ASSERT_TRUE(imm.UpdatePosition(z, R, 1e9).ok());
+  }
+  // Where the start surprises the mix most, a walking mode explains it
+  // several times better (3.7 against 0.17 here).
+  EXPECT_GT(worst_mix, 2.0);
+  EXPECT_LT(best_there, worst_mix / 5);
 }
 
 TEST(ImmFilterTest, RangeUpdatesKeepTheCovariancePsdAndGateOnTheMix) {

@@ -252,6 +252,11 @@ static std::vector<MotionMode> MotionModes(const config::TrackingConfig& c) {
   if (c.motion_model == config::MotionModel::kCv) return {{c.accel_psd, 0.0}};
   std::vector<MotionMode> modes = {{c.imm_steady_accel_psd, c.imm_steady_sojourn_s},
                                    {c.imm_manoeuvre_accel_psd, c.imm_manoeuvre_sojourn_s}};
+  if (c.imm_smooth) {
+    MotionMode smooth{c.imm_smooth_accel_psd, c.imm_smooth_sojourn_s};
+    smooth.needs_camera = true;
+    modes.push_back(smooth);
+  }
   if (c.imm_standing) {
     MotionMode standing;
     standing.mean_sojourn_s = c.imm_standing_sojourn_s;
@@ -343,7 +348,12 @@ void Tracker::ApplyCamera(const PersonDetections& d, std::vector<TrackEstimate>*
   for (size_t i = 0; i < ids.size(); ++i) {
     const Track& track = state_.tracks[ids[i]];
     for (size_t j = 0; j < detections.size(); ++j) {
-      auto nis = track.filter.PositionNis(detections[j].fix_O.mean, detections[j].fix_O.cov);
+      // In continuous view, the best mode's gate (imm_filter.h); a track
+      // coming back into view is gated on its mix.
+      auto nis = CameraFresh(track, t)
+                     ? track.filter.BestModePositionNis(detections[j].fix_O.mean,
+                                                        detections[j].fix_O.cov)
+                     : track.filter.PositionNis(detections[j].fix_O.mean, detections[j].fix_O.cov);
       if (!nis.ok() || *nis > gate2_) {
         cost(i, j) = std::numeric_limits<double>::infinity();
         continue;

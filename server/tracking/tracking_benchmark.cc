@@ -46,8 +46,14 @@ BENCHMARK(BM_CvPredictUpdateRangesSecondOrder);
 // range update and reweigh, with the walking modes only (state.range(0) = 0)
 // or with the standing mode too (1, the default; decisions/0004).
 void BM_ImmPredictUpdateRanges(benchmark::State& state) {
+  // 0: steady and manoeuvring; 1: + standing; 2: + smooth (the default).
   std::vector<MotionMode> modes = {{0.05, 4.0}, {2.0, 1.5}};
-  if (state.range(0) == 1) {
+  if (state.range(0) == 2) {
+    MotionMode smooth{0.001, 4.0};
+    smooth.needs_camera = true;
+    modes.push_back(smooth);
+  }
+  if (state.range(0) >= 1) {
     MotionMode standing;
     standing.mean_sojourn_s = 4.0;
     standing.standing = true;
@@ -65,7 +71,7 @@ void BM_ImmPredictUpdateRanges(benchmark::State& state) {
     benchmark::DoNotOptimize(r);
   }
 }
-BENCHMARK(BM_ImmPredictUpdateRanges)->Arg(0)->Arg(1);
+BENCHMARK(BM_ImmPredictUpdateRanges)->Arg(0)->Arg(1)->Arg(2);
 
 }  // namespace
 }  // namespace tether::tracking
