@@ -74,13 +74,17 @@ TEST(ImmFilterTest, ManoeuvreModeTakesOverInATurnAndHandsBack) {
   EXPECT_NEAR(sum, 1.0, 1e-12);
 }
 
-std::vector<MotionMode> ThreeModes() {
-  std::vector<MotionMode> modes = kTwoModes;
+MotionMode StandingMode() {
   MotionMode standing;
   standing.mean_sojourn_s = 4.0;
   standing.standing = true;
   standing.standing_position_psd = 1e-4;
-  modes.push_back(standing);
+  return standing;
+}
+
+std::vector<MotionMode> ThreeModes() {
+  std::vector<MotionMode> modes = kTwoModes;
+  modes.push_back(StandingMode());
   return modes;
 }
 
@@ -163,11 +167,7 @@ std::vector<MotionMode> FourModes() {
   MotionMode smooth{0.001, 4.0};
   smooth.needs_camera = true;
   modes.push_back(smooth);
-  MotionMode standing;
-  standing.mean_sojourn_s = 4.0;
-  standing.standing = true;
-  standing.standing_position_psd = 1e-4;
-  modes.push_back(standing);
+  modes.push_back(StandingMode());
   return modes;
 }
 
