@@ -45,7 +45,9 @@ class ImmFilter {
   // the camera does not see: two ranges from a short baseline cannot tell a
   // person standing, or walking a smooth line, from one walking across the
   // line of sight, so a walker last seen walking must not fade into a quiet
-  // mode there.
+  // mode there; and a quiet walking mode (needs_camera) empties into the
+  // other walking modes at once. Two quiet modes never switch into each
+  // other (a person standing starts to walk before walking smoothly).
   void Predict(double dt_s, bool quiet_observable = true);
   // As CvFilter's; the gate applies to the mixed estimate's NIS.
   absl::StatusOr<UpdateResult> UpdatePosition(const Eigen::Vector2d& z, const Eigen::Matrix2d& R,
