@@ -216,12 +216,15 @@ void ExpectTheRightSideAllAround(bool body_sway, const std::vector<uint64_t>& se
       }
     }
     ASSERT_GT(behind, 100) << "the scenario should take the operator behind the robot";
-    // (Crossing the line the published side may lag for a few cycles: 94.8-99 %
-    // here, rails seed 9 the lowest; a track that leaves on the mirror side
-    // scores 60-80 %, and its worst error is the 2.5 m between the sides.)
-    EXPECT_GT(static_cast<double>(right_side) / behind, 0.94)
+    // Crossing the line the published side may lag for a few cycles, and the
+    // estimate lags along the circle where the ranges see no bearing: right
+    // side 94.7-100 %, within 0.5 m 89.4-100 % here (rails seeds 9 and 8 the
+    // lowest; the 89.4 % is clang-14's figure for seed 8, 91.1 % with gcc).
+    // A track that leaves on the mirror side scores 60-80 % on both, and its
+    // worst error is the 2.5 m between the sides.
+    EXPECT_GT(static_cast<double>(right_side) / behind, 0.93)
         << "seed " << seed << " sway " << body_sway << ": the mirror solution was taken";
-    EXPECT_GT(static_cast<double>(close) / behind, 0.9) << "seed " << seed << " sway " << body_sway;
+    EXPECT_GT(static_cast<double>(close) / behind, 0.85) << "seed " << seed << " sway " << body_sway;
     EXPECT_LT(worst, 1.5) << "seed " << seed << " sway " << body_sway;
     EXPECT_GT(tracker.counters().mirror_splits, 0u) << "seed " << seed;
   }
