@@ -158,8 +158,8 @@ TimedPath TimedPath::Polyline(const std::vector<Waypoint>& waypoints, bool loop,
       if (u < t_in) return 0.5 * a * u * u;
       const double d_in = from_rest ? d_ramp : 0.0;
       if (u < t_in + t_cruise) return d_in + v * (u - t_in);
-      const double w = total - u;  // time left
-      return to_rest ? d - 0.5 * a * w * w : d_in + v * (u - t_in);
+      const double w = total - u;  // time left (only a leg ending at rest gets here)
+      return d - 0.5 * a * w * w;
     };
     constexpr double kRampStep_s = 0.02;
     const Eigen::Vector2d dir = (to.p - from.p) / d;

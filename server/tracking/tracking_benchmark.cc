@@ -43,10 +43,10 @@ void BM_CvPredictUpdateRangesSecondOrder(benchmark::State& state) {
 BENCHMARK(BM_CvPredictUpdateRangesSecondOrder);
 
 // The operator's track per UWB cycle: the IMM's mix, predict, second-order
-// range update and reweigh, with the walking modes only (state.range(0) = 0)
-// or with the standing mode too (1, the default; decisions/0004).
+// range update and reweigh: state.range(0) = 0 the steady and manoeuvring
+// modes, 1 with the standing mode too, 2 with the smooth one as well (the
+// default; decisions/0004).
 void BM_ImmPredictUpdateRanges(benchmark::State& state) {
-  // 0: steady and manoeuvring; 1: + standing; 2: + smooth (the default).
   std::vector<MotionMode> modes = {{0.05, 4.0}, {2.0, 1.5}};
   if (state.range(0) == 2) {
     MotionMode smooth{0.001, 4.0};
