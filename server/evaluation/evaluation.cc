@@ -110,7 +110,8 @@ double ConsistencyAccumulator::coverage95() const {
 }
 
 std::string TraceHeader() {
-  return "scenario,estimator,t_s,state,truth_x_m,truth_y_m,error_x_m,error_y_m,p_xx,p_xy,p_yy,nees\n";
+  return "scenario,estimator,t_s,state,truth_x_m,truth_y_m,error_x_m,error_y_m,p_xx,p_xy,p_yy,"
+         "nees\n";
 }
 
 Identity ClassifyEstimate(const Eigen::Vector2d& p_R, const GroundTruth& truth, double radius_m) {
@@ -129,26 +130,41 @@ Identity ClassifyEstimate(const Eigen::Vector2d& p_R, const GroundTruth& truth, 
   return label;
 }
 
-void SwitchCounter::Add(Identity label, bool near_operator) {
-  ++total_;
+void SwitchCounter::Transitions::Add(Identity label) {
   if (label == Identity::kNobody) return;
-  if (label == Identity::kOperator) {
-    ++operator_;
-  } else {
-    ++bystander_;
-    if (last_ == Identity::kOperator) {
-      ++switches_;
-      if (!near_operator) ++clear_switches_;
-    }
-  }
-  last_ = label;
+  if (label == Identity::kBystander && last == Identity::kOperator) ++switches;
+  last = label;
 }
 
-bool NearOperator(const Eigen::Vector2d& p_R, const GroundTruth& truth, double radius_m) {
+void SwitchCounter::Add(const Eigen::Vector2d& p_R, const GroundTruth& truth, double radius_m) {
+  ++total_;
+  nearest_.Add(ClassifyEstimate(p_R, truth, radius_m));
+
+  const GroundTruth::Person* match = nullptr;
   for (const GroundTruth::Person& person : truth.people) {
-    if (person.is_operator && (person.p_R - p_R).norm() <= radius_m) return true;
+    if (!matched_.empty() && person.id == matched_ && (person.p_R - p_R).norm() <= radius_m) {
+      match = &person;  // the previous match still holds
+      break;
+    }
   }
-  return false;
+  if (match == nullptr) {
+    double best = radius_m;
+    for (const GroundTruth::Person& person : truth.people) {
+      const double d = (person.p_R - p_R).norm();
+      // Strictly nearer wins; on an exact tie the operator keeps it.
+      if (d < best || (d == best && (match == nullptr || person.is_operator))) {
+        match = &person;
+        best = d;
+      }
+    }
+  }
+  matched_ = match != nullptr ? match->id : std::string();
+  const Identity label = match == nullptr     ? Identity::kNobody
+                         : match->is_operator ? Identity::kOperator
+                                              : Identity::kBystander;
+  if (label == Identity::kOperator) ++operator_;
+  if (label == Identity::kBystander) ++bystander_;
+  persistent_.Add(label);
 }
 
 void ReacquisitionTimer::AddVisibility(absl::Time t, bool in_view) {
@@ -418,15 +434,14 @@ EstimatorResult ScoreEstimator(const sim::Simulator& sim, const std::vector<Outp
         ++ratio_n[state];
       }
     }
-    switches.Add(ClassifyEstimate(e.position->mean, truth, kIdentityRadiusM),
-                 NearOperator(e.position->mean, truth, kIdentityRadiusM));
+    switches.Add(e.position->mean, truth, kIdentityRadiusM);
   }
   result.outputs = static_cast<int64_t>(outputs.size());
   result.with_position = rmse.count();
   result.all = ToRmse(rmse);
   result.consistency = ToConsistency(consistency);
   result.identity.switches = switches.switches();
-  result.identity.clear_switches = switches.clear_switches();
+  result.identity.nearest_label_switches = switches.nearest_label_switches();
   result.identity.labelled = switches.labelled();
   result.identity.on_bystander = switches.on_bystander();
   result.reacquisition = reacquisition.Compute();
@@ -610,7 +625,8 @@ absl::StatusOr<ScenarioResult> RunScenario(const config::TetherConfig& base,
       PipelineOutput out = pipeline.Process(m);
       if (out.target) pipeline_outputs.push_back({now, std::move(*out.target)});
       PipelineOutput out_ranges = pipeline_ranges.Process(m);
-      if (out_ranges.target) pipeline_ranges_outputs.push_back({now, std::move(*out_ranges.target)});
+      if (out_ranges.target)
+        pipeline_ranges_outputs.push_back({now, std::move(*out_ranges.target)});
     }
     ready->clear();
   };
@@ -675,8 +691,8 @@ absl::StatusOr<ScenarioResult> RunScenario(const config::TetherConfig& base,
   result.uwb_only_los_nees = ToConsistency(uwb_alone_los.consistency);
   result.camera_only_nees = ToConsistency(camera_alone.consistency);
 
-  result.per_frame.estimator =
-      ScoreEstimator(*sim, pipeline_outputs, visibility, options.trace, options.scenario, "per_frame");
+  result.per_frame.estimator = ScoreEstimator(*sim, pipeline_outputs, visibility, options.trace,
+                                              options.scenario, "per_frame");
   const std::vector<absl::Time> paired = ScorePaired(*sim, pipeline_outputs, &result.per_frame);
   result.per_frame.late_measurements = queue.late();
   {
@@ -688,18 +704,18 @@ absl::StatusOr<ScenarioResult> RunScenario(const config::TetherConfig& base,
   for (int v = 0; v < 2; ++v) {
     TrackerResult& tr = result.trackers[v];
     tr.variant = kVariantNames[v];
-    tr.estimator = ScoreEstimator(*sim, tracker_outputs[v], visibility, options.trace,
-                                  options.scenario, v == 0 ? "tracker_ranges" : "tracker_closed_form");
+    tr.estimator =
+        ScoreEstimator(*sim, tracker_outputs[v], visibility, options.trace, options.scenario,
+                       v == 0 ? "tracker_ranges" : "tracker_closed_form");
     ScoreAtPaired(*sim, tracker_outputs[v], paired, &tr);
     {
       // Revisions come after the live outputs of the same instant, so the
       // "last published" pick takes them.
       std::vector<Output> with_revisions = tracker_outputs[v];
       for (const Output& o : tracker_revised[v]) with_revisions.push_back(o);
-      std::stable_sort(with_revisions.begin(), with_revisions.end(),
-                       [](const Output& a, const Output& b) {
-                         return a.available_time < b.available_time;
-                       });
+      std::stable_sort(
+          with_revisions.begin(), with_revisions.end(),
+          [](const Output& a, const Output& b) { return a.available_time < b.available_time; });
       TrackerResult revised;
       ScoreAtPaired(*sim, with_revisions, paired, &revised);
       tr.at_paired_revised = revised.at_paired;
@@ -755,7 +771,7 @@ void WriteEstimator(tools::JsonWriter& w, const EstimatorResult& e) {
   WriteConsistency(w, e.consistency);
   w.Key("identity").BeginObject();
   w.Key("switches").Int(e.identity.switches);
-  w.Key("clear_switches").Int(e.identity.clear_switches);
+  w.Key("nearest_label_switches").Int(e.identity.nearest_label_switches);
   w.Key("labelled").Int(e.identity.labelled);
   w.Key("on_bystander").Int(e.identity.on_bystander);
   w.EndObject();
@@ -902,7 +918,8 @@ std::string ReacqCell(const ReacquisitionTimer::Result& r) {
 std::string SwitchCell(const Switches& s) {
   const double fraction =
       s.labelled > 0 ? static_cast<double>(s.on_bystander) / static_cast<double>(s.labelled) : kNaN;
-  return absl::StrCat(s.switches, " / ", s.clear_switches, " (", Fixed(100.0 * fraction, 1), " %)");
+  return absl::StrCat(s.switches, " / ", s.nearest_label_switches, " (", Fixed(100.0 * fraction, 1),
+                      " %)");
 }
 
 }  // namespace
@@ -960,7 +977,8 @@ std::string MarkdownReport(const std::vector<ScenarioResult>& results, const std
   absl::StrAppend(&md, "\n## The tracker, both UWB update variants\n\n");
   absl::StrAppend(&md,
                   "| Scenario | UWB update | RMSE, all outputs | n | RMSE at the pairs, live | "
-                  "RMSE at the pairs, revised | tracker (revised) / fused | NEES (2) | 95 % coverage | switches / clear (outputs on a "
+                  "RMSE at the pairs, revised | tracker (revised) / fused | NEES (2) | 95 % "
+                  "coverage | switches / nearest-label switches (outputs on a "
                   "bystander) | returns: reacquired, mean / max |\n");
   absl::StrAppend(&md, "|---|---|---|---|---|---|---|---|---|---|---|\n");
   for (const ScenarioResult& r : results) {
@@ -981,9 +999,10 @@ std::string MarkdownReport(const std::vector<ScenarioResult>& results, const std
 
   // ---- Per-frame pipeline over the whole run.
   absl::StrAppend(&md, "\n## The per-frame pipeline over the whole run\n\n");
-  absl::StrAppend(&md,
-                  "| Scenario | RMSE, all outputs | n | NEES (2) | 95 % coverage | switches / "
-                  "clear (outputs on a bystander) | returns: reacquired, mean / max |\n");
+  absl::StrAppend(
+      &md,
+      "| Scenario | RMSE, all outputs | n | NEES (2) | 95 % coverage | switches / nearest-label "
+      "switches (outputs on a bystander) | returns: reacquired, mean / max |\n");
   absl::StrAppend(&md, "|---|---|---|---|---|---|---|\n");
   for (const ScenarioResult& r : results) {
     const EstimatorResult& e = r.per_frame.estimator;
@@ -1180,16 +1199,20 @@ RMSE per axis is `sqrt(mean(e_x^2))`, `sqrt(mean(e_y^2))`; the total is
   (`e^T P^-1 e <= 5.991`); the target is a coverage in [0.93, 0.97]. Successive
   outputs are correlated, so the coverage of one run is noisier than a count of
   independent samples suggests.
-- **Switches**: at each output with a position, the ground-truth person nearest
-  the estimate within 0.7 m labels it operator or bystander (nobody within
-  0.7 m: no label). A switch is a bystander label whose previous label was the
-  operator. When a bystander passes within 0.7 m of the operator an estimate
-  between them can be nearer the bystander for a moment, and the label can
-  flicker, each flicker counting; "clear" counts only the switches where the
-  estimate is also more than 0.7 m from the operator (it has really left
-  them). The percentage is the share of labelled outputs on a bystander. The
-  target (no switch, by the first count) applies to `crossing` and
-  `default`.
+- **Switches**, counted as the CLEAR MOT metrics count identity switches
+  (Bernardin and Stiefelhagen, 2008; decisions/0013): each output with a
+  position is matched to a ground-truth person; the previous output's match
+  holds while the estimate is within 0.7 m of that person, and otherwise the
+  person nearest
+  the estimate within 0.7 m takes it (nobody that close: no match). A switch
+  is a match on a bystander whose previous match was the operator: the
+  estimate has left the operator (by more than 0.7 m) for a bystander. The
+  target (no switch) applies to `crossing` and `default`. For reference,
+  "nearest-label switches" counts the same transitions of the nearest
+  person's label without the persistence: when a bystander passes within
+  0.7 m of the operator an estimate between them can be nearer the
+  bystander for a moment and that label flickers, each flicker counting. The
+  percentage is the share of matched outputs on a bystander.
 - **Returns** (re-acquisition): the operator's visibility is decided at every
   camera frame as the simulator decides it: `models::InFieldOfView` of the
   point on the operator's vertical axis at the camera's height (occlusion by

@@ -92,35 +92,42 @@ enum class Identity { kNobody, kOperator, kBystander };
 Identity ClassifyEstimate(const Eigen::Vector2d& p_R, const GroundTruth& truth,
                           double radius_m = 0.7);
 
-// Counts moves of an estimate from the operator onto a bystander: a switch is
-// a kBystander label whose previous non-kNobody label was kOperator (so
-// operator -> nobody -> bystander counts once; bystander -> bystander does
-// not count again). A switch is "clear" when the estimate is also farther
-// than the radius from the operator (`near_operator` false): it has left the
-// operator, rather than sitting between the operator and a bystander who is
-// close by (where the label can flicker on an accurate estimate).
+// Counts moves of an estimate from the operator onto a bystander, the way
+// the CLEAR MOT metrics count identity switches (Bernardin and Stiefelhagen,
+// 2008): the person an estimate is matched to keeps the match while the
+// estimate stays within the radius of them; only then does the person nearest
+// it within the radius take over (nobody: no match). A switch is a match on a
+// bystander whose previous match (skipping outputs matched to nobody) was the
+// operator, so operator -> nobody -> bystander counts once and bystander ->
+// bystander does not count again.
+//
+// For reference it also counts the same transitions of the nearest-person
+// label (ClassifyEstimate, no persistence): where a bystander passes within
+// the radius of the operator an accurate estimate can be nearer the bystander
+// for a moment and that label flickers, each flicker counting.
 class SwitchCounter {
  public:
-  void Add(Identity label, bool near_operator = false);
-  int64_t switches() const { return switches_; }
-  int64_t clear_switches() const { return clear_switches_; }
-  int64_t labelled() const { return operator_ + bystander_; }  // labels other than kNobody
+  void Add(const Eigen::Vector2d& p_R, const GroundTruth& truth, double radius_m = 0.7);
+  int64_t switches() const { return persistent_.switches; }
+  int64_t nearest_label_switches() const { return nearest_.switches; }
+  // Outputs by their (persistent) match.
+  int64_t labelled() const { return operator_ + bystander_; }  // matched to somebody
   int64_t on_operator() const { return operator_; }
   int64_t on_bystander() const { return bystander_; }
   int64_t total() const { return total_; }
 
  private:
-  Identity last_ = Identity::kNobody;
-  int64_t switches_ = 0;
-  int64_t clear_switches_ = 0;
+  struct Transitions {
+    Identity last = Identity::kNobody;
+    int64_t switches = 0;
+    void Add(Identity label);
+  };
+  std::string matched_;  // the id of the person matched last; empty: nobody
+  Transitions persistent_, nearest_;
   int64_t operator_ = 0;
   int64_t bystander_ = 0;
   int64_t total_ = 0;
 };
-
-// Whether the operator (the ground-truth person with is_operator) is within
-// `radius_m` (inclusive) of `p_R`.
-bool NearOperator(const Eigen::Vector2d& p_R, const GroundTruth& truth, double radius_m = 0.7);
 
 // Time from each return of the operator into the camera's view until an
 // estimator publishes the TRACKING state.
@@ -202,10 +209,10 @@ struct Consistency {
 Consistency ToConsistency(const ConsistencyAccumulator& a);
 
 struct Switches {
-  int64_t switches = 0;
-  int64_t clear_switches = 0;  // of those, with the estimate > 0.7 m from the operator
-  int64_t labelled = 0;        // outputs within 0.7 m of somebody
-  int64_t on_bystander = 0;    // of those, on a bystander
+  int64_t switches = 0;                // SwitchCounter: matches kept while within 0.7 m
+  int64_t nearest_label_switches = 0;  // the same, by the nearest person's label
+  int64_t labelled = 0;                // outputs matched to somebody
+  int64_t on_bystander = 0;            // of those, to a bystander
 };
 
 // Consistency of the outputs in one TargetState, with the per-axis ratios
@@ -255,7 +262,7 @@ struct TrackerResult {
   // arrived, as the per-frame pipeline's reorder window waits for the camera.
   // The tracker / fused target compares this one, like with like.
   Rmse at_paired_revised;
-  uint64_t late = 0;             // counters(): fused by re-running history
+  uint64_t late = 0;  // counters(): fused by re-running history
   uint64_t too_late = 0;
   uint64_t operator_switches = 0;  // the tracker's own count of operator-track changes
   uint64_t mirror_splits = 0;      // counters(): mirror hypotheses taken on, and published

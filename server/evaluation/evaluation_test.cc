@@ -168,39 +168,71 @@ TEST(ClassifyEstimateTest, NearestPersonWithinRadius) {
 }
 
 TEST(SwitchCounterTest, CountsOperatorToBystanderTransitionsOnly) {
+  // Operator at (4, 0), bystander-1 at (4, 3), far apart: the match and the
+  // nearest label agree.
+  const GroundTruth t = Truth({4.0, 0.0}, {{4.0, 3.0}});
+  const Eigen::Vector2d on_op(4.1, 0.0), on_by(4.0, 2.9), nobody(4.0, 1.5);
   SwitchCounter c;
-  using I = Identity;
   // Starts on a bystander: not a switch (never was on the operator).
-  for (I l : {I::kBystander, I::kOperator, I::kOperator, I::kBystander,              // 1
-              I::kBystander, I::kNobody, I::kOperator, I::kNobody, I::kBystander,    // 2
-              I::kOperator, I::kNobody, I::kNobody, I::kOperator, I::kBystander}) {  // 3
-    c.Add(l);
+  for (const Eigen::Vector2d& p : {on_by, on_op, on_op, on_by,              // 1
+                                   on_by, nobody, on_op, nobody, on_by,     // 2
+                                   on_op, nobody, nobody, on_op, on_by}) {  // 3
+    c.Add(p, t);
   }
   EXPECT_EQ(c.switches(), 3);
+  EXPECT_EQ(c.nearest_label_switches(), 3);
   EXPECT_EQ(c.total(), 14);
   EXPECT_EQ(c.labelled(), 10);
   EXPECT_EQ(c.on_operator(), 5);
   EXPECT_EQ(c.on_bystander(), 5);
 }
 
-TEST(SwitchCounterTest, ClearSwitchesHaveLeftTheOperator) {
+TEST(SwitchCounterTest, AMatchHoldsWhileTheEstimateStaysWithinTheRadius) {
   // Operator at (4, 0), a bystander 0.6 m away at (4, 0.6).
   const GroundTruth t = Truth({4.0, 0.0}, {{4.0, 0.6}});
   SwitchCounter c;
-  auto add = [&](const Eigen::Vector2d& p) { c.Add(ClassifyEstimate(p, t), NearOperator(p, t)); };
-  add({4.0, 0.1});  // operator
-  add({4.0, 0.4});  // nearer the bystander, 0.4 m from the operator: ambiguous switch
-  add({4.0, 0.2});  // back
-  add({4.0, 1.0});  // 1 m from the operator, 0.4 m from the bystander: clear switch
+  c.Add({4.0, 0.1}, t);  // operator
+  c.Add({4.0, 0.4}, t);  // nearer the bystander, 0.4 m from the operator: still the operator
+  c.Add({4.0, 0.2}, t);  // back
+  EXPECT_EQ(c.switches(), 0);
+  EXPECT_EQ(c.nearest_label_switches(), 1);  // the nearest label flickered
+  EXPECT_EQ(c.on_operator(), 3);
+  c.Add({4.0, 0.7}, t);  // 0.7 m from the operator (inclusive): still the operator
+  EXPECT_EQ(c.switches(), 0);
+  EXPECT_EQ(c.nearest_label_switches(), 2);  // 0.1 m from the bystander: a second flicker
+  c.Add({4.0, 1.0}, t);  // 1 m from the operator, 0.4 m from the bystander: a switch
+  EXPECT_EQ(c.switches(), 1);
+  EXPECT_EQ(c.nearest_label_switches(), 2);  // that label was on the bystander already
+  // The bystander's match holds in turn, even nearer the operator.
+  c.Add({4.0, 0.25}, t);
+  EXPECT_EQ(c.on_bystander(), 2);
+  EXPECT_EQ(c.on_operator(), 4);
+  // Off the bystander's radius: the operator again, and on to the bystander
+  // once more is a second switch.
+  c.Add({4.0, -0.2}, t);
+  c.Add({4.0, 1.2}, t);
   EXPECT_EQ(c.switches(), 2);
-  EXPECT_EQ(c.clear_switches(), 1);
-  EXPECT_TRUE(NearOperator({4.0, 0.7}, t));
-  EXPECT_FALSE(NearOperator({4.0, 0.71}, t));
+  EXPECT_EQ(c.labelled(), 8);
+}
+
+TEST(SwitchCounterTest, PeopleAreMatchedByIdNotByRole) {
+  // Two bystanders: moving from one to the other is not a switch (nor is
+  // the move back to the operator).
+  GroundTruth t = Truth({4.0, 0.0}, {{4.0, 2.0}, {4.0, 2.8}});
+  SwitchCounter c;
+  c.Add({4.0, 0.0}, t);
+  c.Add({4.0, 1.9}, t);   // bystander-1
+  c.Add({4.0, 2.7}, t);   // nearer bystander-2, 0.7 m from bystander-1: held by bystander-1
+  c.Add({4.0, 2.75}, t);  // bystander-2
+  EXPECT_EQ(c.switches(), 1);
+  EXPECT_EQ(c.on_bystander(), 3);
 }
 
 TEST(SwitchCounterTest, NoSwitchWhileOnTheOperator) {
+  const GroundTruth t = Truth({4.0, 0.0}, {{4.0, 3.0}});
   SwitchCounter c;
-  for (int i = 0; i < 100; ++i) c.Add(i % 7 == 0 ? Identity::kNobody : Identity::kOperator);
+  for (int i = 0; i < 100; ++i)
+    c.Add(i % 7 == 0 ? Eigen::Vector2d(4.0, 1.5) : Eigen::Vector2d(4.0, 0.1), t);
   EXPECT_EQ(c.switches(), 0);
   EXPECT_EQ(c.on_bystander(), 0);
 }
@@ -545,8 +577,8 @@ TEST(EvaluateArgsTest, Defaults) {
 
 TEST(EvaluateArgsTest, ParsesEveryFlag) {
   const std::vector<std::string> args = {
-      "--scenario", "crossing", "--scenario=behind", "--seed", "42", "--duration=12.5",
-      "--config",   "c.yaml",   "--markdown",        "out.md",    "--trace", "t.csv"};
+      "--scenario", "crossing", "--scenario=behind", "--seed", "42",      "--duration=12.5",
+      "--config",   "c.yaml",   "--markdown",        "out.md", "--trace", "t.csv"};
   const absl::StatusOr<EvaluateArgs> a = ParseEvaluateArgs(args);
   ASSERT_TRUE(a.ok()) << a.status();
   EXPECT_EQ(a->scenarios, (std::vector<std::string>{"crossing", "behind"}));
