@@ -1241,8 +1241,9 @@ mirror nearest the track's prediction). Both trackers see the same events.
 **One seed is one draw.** A track that leaves on the mirror side, or a
 coverage at the edge of its band, moves with the seed. `tools/evaluation/seeds.py
 --seeds 12` runs this over seeds 1-12 and counts, per scenario, the seeds
-with the coverage in the band and those with a track on the mirror side
-(decisions/0011 has its figures).
+with the coverage in the band, those with a track on the mirror side
+(decisions/0011 has its figures) and the identity switches summed over the
+seeds (decisions/0013 has the figures for `default` and `crossing`).
 )md");
   return md;
 }

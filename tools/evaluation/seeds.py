@@ -5,8 +5,10 @@ One seed is one draw of the simulator's noise and people; a figure that moves
 with the seed (a track leaving on the UWB mirror side, a coverage at the edge
 of its band) needs several. For each scenario this prints, per seed, the
 range-update tracker's total RMSE over all outputs and its 95 % ellipse
-coverage, then how many seeds have the coverage in [0.93, 0.97] and how many
-have an RMSE above --flip_m (a track on the mirror side for seconds).
+coverage, then how many seeds have the coverage in [0.93, 0.97], how many
+have an RMSE above --flip_m (a track on the mirror side for seconds) and the
+identity switches onto a bystander summed over the seeds (CLEAR MOT count,
+decisions/0013; the nearest-label count after the slash).
 
   tools/evaluation/seeds.py [--tether build/server/main/tether] [--seeds 12]
       [--scenario NAME ...] [--config FILE] [--json FILE]
@@ -32,7 +34,7 @@ def main() -> int:
         print("seeds.py: --seeds must be >= 1", file=sys.stderr)
         return 2
 
-    rows = {}  # scenario -> list of (seed, rmse, coverage)
+    rows = {}  # scenario -> list of (seed, rmse, coverage, switches, nearest-label switches)
     for seed in range(1, args.seeds + 1):
         cmd = [args.tether, "evaluate", "--seed", str(seed)]
         for s in args.scenario:
@@ -49,22 +51,28 @@ def main() -> int:
                 continue
             d = json.loads(line)
             tr = d["tracker"]["ranges"]
+            ident = tr["identity"]
             rows.setdefault(d["scenario"], []).append(
-                (seed, tr["all"]["total_m"], tr["nees"]["coverage95"]))
+                (seed, tr["all"]["total_m"], tr["nees"]["coverage95"], ident["switches"],
+                 ident["nearest_label_switches"]))
 
     print(f"Range-update tracker, seeds 1-{args.seeds}: total RMSE over all outputs [m] / "
           "95 % coverage")
     summary = {}
     for scenario, values in rows.items():
-        in_band = sum(1 for _, _, c in values if 0.93 <= c <= 0.97)
-        flips = sum(1 for _, r, _ in values if r > args.flip_m)
-        cells = " ".join(f"{r:.3f}/{c:.3f}" for _, r, c in values)
+        in_band = sum(1 for v in values if 0.93 <= v[2] <= 0.97)
+        flips = sum(1 for v in values if v[1] > args.flip_m)
+        switches = sum(v[3] for v in values)
+        nearest = sum(v[4] for v in values)
+        cells = " ".join(f"{v[1]:.3f}/{v[2]:.3f}" for v in values)
         print(f"{scenario:14s} {cells}  | in band {in_band}/{len(values)}, "
-              f"RMSE > {args.flip_m} m: {flips}")
+              f"RMSE > {args.flip_m} m: {flips}, switches {switches}/{nearest}")
         summary[scenario] = {
-            "seeds": [s for s, _, _ in values],
-            "rmse_m": [r for _, r, _ in values],
-            "coverage95": [c for _, _, c in values],
+            "seeds": [v[0] for v in values],
+            "rmse_m": [v[1] for v in values],
+            "coverage95": [v[2] for v in values],
+            "switches": [v[3] for v in values],
+            "nearest_label_switches": [v[4] for v in values],
             "coverage_in_band": in_band,
             "flips": flips,
         }
