@@ -660,7 +660,14 @@ void Tracker::ApplyUwb(const UwbRanging& r, std::vector<TrackEstimate>* changes)
     return;
   }
   // 2. Another track that agrees: the tag may have moved with that person.
-  const uint64_t best_id = best_agreeing([](const Track&) { return true; });
+  // Only ranges that fix a point (two or more) are UWB consistency: one range
+  // agrees with everyone at that distance, so with an anchor obstructed a
+  // bystander as far away as the hidden operator would take the tag. Nor does
+  // the tag move to a track whose face or body says it is someone else.
+  const uint64_t best_id =
+      usable.size() < 2
+          ? 0
+          : best_agreeing([&](const Track& track) { return !known_other(track); });
   const bool have_operator = op != state_.tracks.end();
   if (best_id != 0) {
     if (!have_operator) {

@@ -311,6 +311,41 @@ TEST(TrackerTest, NeverSwitchesToACrossingBystander) {
   EXPECT_EQ(on_bystander, 0);
 }
 
+// Outputs nearer a bystander than 0.5 m and more than 0.7 m from the
+// operator: the estimate has gone to someone else.
+int OnABystander(const SimRun& run, const std::vector<TargetEstimate>& estimates) {
+  int on_bystander = 0;
+  for (const auto& e : estimates) {
+    if (!e.position) continue;
+    const GroundTruth truth = run.sim->TruthAt(e.measurement_time);
+    if ((truth.people[0].p_R - e.position->mean).norm() <= 0.7) continue;
+    for (size_t i = 1; i < truth.people.size(); ++i) {
+      if ((truth.people[i].p_R - e.position->mean).norm() < 0.5) {
+        ++on_bystander;
+        break;
+      }
+    }
+  }
+  return on_bystander;
+}
+
+// A bystander standing in the line of sight obstructs an anchor and hides
+// the operator: the one range left agrees with everyone at that distance, so
+// it must not hand the tag to another person's track. Seeds 2 and 6 of
+// `obstruction` did (a bystander 3 m away at 0.8 s and at 35.2 s) before the
+// tag's move to another track needed two ranges.
+TEST(TrackerTest, OneRangeDoesNotMoveTheTagToABystanderAtTheSameDistance) {
+  for (uint64_t seed : {2, 6}) {
+    auto c = ScenarioConfig("obstruction", 40, seed);
+    SimRun run = Simulate(c);
+    Tracker tracker(c);
+    SetSimTarget(&tracker, *run.sim);
+    auto estimates = Track(&tracker, run);
+    ASSERT_GT(estimates.size(), 1000u) << "seed " << seed;
+    EXPECT_EQ(OnABystander(run, estimates), 0) << "seed " << seed;
+  }
+}
+
 TEST(TrackerTest, GatedUwbIsCountedNotFused) {
   auto c = ScenarioConfig("straight_walk", 5);
   SimRun run = Simulate(c);
