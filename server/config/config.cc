@@ -835,7 +835,8 @@ void ReadRoot(Context& ctx, const YAML::Node& root, TetherConfig* out) {
               {{"gate_probability", Number(ctx, &out->fusion.gate_probability, Range::Open(0, 1))},
                {"max_pairing_gap_ms", DurationIn(ctx, &out->fusion.max_pairing_gap,
                                                  absl::Milliseconds(1), Range::NonNegative())},
-               {"ranges_at_fused", Boolean(ctx, &out->fusion.ranges_at_fused)}});
+               {"ranges_at_fused", Boolean(ctx, &out->fusion.ranges_at_fused)},
+               {"interpolate_ranges", Boolean(ctx, &out->fusion.interpolate_ranges)}});
         }},
        {"tracking",
         [&](const YAML::Node& n, const std::string& p) {

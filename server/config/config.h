@@ -82,6 +82,12 @@ struct FusionConfig {
   // and its covariance linearised at the fix (the paper's eq. 24-25,
   // models::Fuse). The pairing and the front/back choice are the same.
   bool ranges_at_fused = true;
+  // Fuse a camera frame with the ranges interpolated to its capture time
+  // between the UWB cycles before and after it (decisions/0014), rather than
+  // with the next cycle's: the person and the robot move in the up to 20 ms
+  // between them. Only when both cycles have every range and are at most
+  // 2 x max_pairing_gap apart; otherwise the next cycle's ranges.
+  bool interpolate_ranges = true;
 };
 
 // The UWB board's serial port (source: serial).

@@ -66,6 +66,7 @@ TEST(ConfigTest, DefaultsAreThePapers) {
   EXPECT_TRUE(c.camera.X_RC.isApprox(models::CameraConfig::DefaultCameraPose()));
   EXPECT_DOUBLE_EQ(c.fusion.gate_probability, 0.99);
   EXPECT_TRUE(c.fusion.ranges_at_fused);
+  EXPECT_TRUE(c.fusion.interpolate_ranges);
   EXPECT_EQ(c.service.listen, "127.0.0.1:50051");
   EXPECT_EQ(c.database, "");
 }
@@ -345,6 +346,7 @@ fusion:
   gate_probability: 0.95
   max_pairing_gap_ms: 80
   ranges_at_fused: false
+  interpolate_ranges: false
 simulator:
   seed: 18446744073709551615
   scenario: crossing
@@ -366,6 +368,7 @@ service:
   EXPECT_DOUBLE_EQ(c->fusion.gate_probability, 0.95);
   EXPECT_EQ(c->fusion.max_pairing_gap, absl::Milliseconds(80));
   EXPECT_FALSE(c->fusion.ranges_at_fused);
+  EXPECT_FALSE(c->fusion.interpolate_ranges);
   EXPECT_EQ(c->simulator.seed, 18446744073709551615ull);
   EXPECT_EQ(c->simulator.scenario, "crossing");
   EXPECT_DOUBLE_EQ(c->simulator.uwb_rate_hz, 100);

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <utility>
 
 #include "server/models/fusion.h"
 #include "server/models/similarity.h"
@@ -120,28 +121,10 @@ PipelineOutput Pipeline::ProcessUwb(const UwbRanging& r) {
     ranges.push_back(*corrected);
   }
 
-  // Both mirror candidates (two anchors) or the unique least-squares fix.
-  std::vector<models::Gaussian2> candidates;
-  const bool any_dropped =
-      std::any_of(ranges.begin(), ranges.end(), [](const auto& c) { return c.dropped; });
-  if (!any_dropped && anchors.size() == 2) {
-    auto fix = models::SolveTwoAnchors(config_.uwb, ranges[0].range_m, ranges[1].range_m,
-                                       ranges[0].sigma_m, ranges[1].sigma_m);
-    if (fix.ok()) {
-      candidates = {fix->front, fix->back};
-    } else {
-      ++uwb_counters_.errors;
-    }
-  } else if (anchors.size() >= 3) {
-    std::optional<Eigen::Vector2d> seed;
-    if (last_target_) seed = last_target_->mean;
-    auto fix = models::SolveMultiAnchor(anchors, ranges, seed);
-    if (fix.ok()) {
-      candidates = {*fix};
-    } else {
-      ++uwb_counters_.errors;
-    }
-  }
+  const std::optional<UwbCycle> previous_cycle =
+      std::exchange(last_cycle_, UwbCycle{r.capture_time, ranges});
+
+  const std::vector<models::Gaussian2> candidates = SolveCandidates(ranges);
   if (candidates.empty()) return out;  // camera frames carry on alone (kUwbStale)
   last_uwb_fix_time_ = r.capture_time;
 
@@ -224,21 +207,39 @@ PipelineOutput Pipeline::ProcessUwb(const UwbRanging& r) {
       ++fusion_rejections_;
     }
     if (fuse) {
+      // The UWB side at the frame's capture time: the ranges interpolated
+      // between the cycle before the frame and this one.
+      std::vector<models::CorrectedRange> fuse_ranges = ranges;
+      models::Gaussian2 fuse_uwb = uwb;
+      absl::Time fuse_time = r.capture_time;
+      if (auto at_frame = InterpolatedRanges(previous_cycle, frame->capture_time, r.capture_time,
+                                             ranges)) {
+        const std::vector<models::Gaussian2> c = SolveCandidates(*at_frame);
+        if (c.size() == candidates.size()) {
+          fuse_ranges = std::move(*at_frame);
+          fuse_uwb = c[chosen];
+          fuse_time = frame->capture_time;
+        }
+      }
       absl::StatusOr<models::Gaussian2> fused;
       if (config_.fusion.ranges_at_fused) {
         std::vector<models::RangeObservation> observations;
         for (size_t i = 0; i < anchors.size(); ++i) {
-          if (ranges[i].dropped) continue;
-          observations.push_back({anchors[i].p_RA, ranges[i].range_m, ranges[i].sigma_m});
+          if (fuse_ranges[i].dropped) continue;
+          observations.push_back(
+              {anchors[i].p_RA, fuse_ranges[i].range_m, fuse_ranges[i].sigma_m});
         }
         fused = models::FuseRanges(frame->people[best_person], observations,
                                    anchors.size() == 2 ? config_.uwb.baseline_sigma_m : 0.0);
       } else {
-        const models::Gaussian2 pair[] = {uwb, frame->people[best_person]};
+        const models::Gaussian2 pair[] = {fuse_uwb, frame->people[best_person]};
         fused = models::Fuse(pair);
       }
       if (fused.ok()) {
         e.position = *fused;
+        e.measurement_time = fuse_time;
+        uwb_source.measurement_time = fuse_time;
+        uwb_source.estimate = fuse_uwb;
         cam_source.used = true;
         last_frame_->fused = true;
       }
@@ -255,6 +256,57 @@ PipelineOutput Pipeline::ProcessUwb(const UwbRanging& r) {
   last_target_ = e.position;
   last_target_time_ = r.capture_time;
   out.target = std::move(e);
+  return out;
+}
+
+std::vector<models::Gaussian2> Pipeline::SolveCandidates(
+    const std::vector<models::CorrectedRange>& ranges) {
+  const auto& anchors = config_.uwb.anchors;
+  std::vector<models::Gaussian2> candidates;
+  const bool any_dropped =
+      std::any_of(ranges.begin(), ranges.end(), [](const auto& c) { return c.dropped; });
+  if (!any_dropped && anchors.size() == 2) {
+    auto fix = models::SolveTwoAnchors(config_.uwb, ranges[0].range_m, ranges[1].range_m,
+                                       ranges[0].sigma_m, ranges[1].sigma_m);
+    if (fix.ok()) {
+      candidates = {fix->front, fix->back};
+    } else {
+      ++uwb_counters_.errors;
+    }
+  } else if (anchors.size() >= 3) {
+    std::optional<Eigen::Vector2d> seed;
+    if (last_target_) seed = last_target_->mean;
+    auto fix = models::SolveMultiAnchor(anchors, ranges, seed);
+    if (fix.ok()) {
+      candidates = {*fix};
+    } else {
+      ++uwb_counters_.errors;
+    }
+  }
+  return candidates;
+}
+
+std::optional<std::vector<models::CorrectedRange>> Pipeline::InterpolatedRanges(
+    const std::optional<UwbCycle>& previous, absl::Time at, absl::Time now,
+    const std::vector<models::CorrectedRange>& ranges) const {
+  if (!config_.fusion.interpolate_ranges || !previous || !(previous->time <= at && at < now) ||
+      now - previous->time > 2 * config_.fusion.max_pairing_gap ||
+      previous->ranges.size() != ranges.size()) {
+    return std::nullopt;
+  }
+  const double a = absl::ToDoubleSeconds(at - previous->time) /
+                   absl::ToDoubleSeconds(now - previous->time);
+  std::vector<models::CorrectedRange> out = ranges;
+  for (size_t i = 0; i < ranges.size(); ++i) {
+    const models::CorrectedRange& before = previous->ranges[i];
+    if (before.dropped || ranges[i].dropped) return std::nullopt;
+    out[i].range_m = (1.0 - a) * before.range_m + a * ranges[i].range_m;
+    // Not the (1-a)^2 s0^2 + a^2 s1^2 of independent errors: on real boards
+    // successive ranges share most of their error (multipath changes slowly
+    // with the geometry), so the interpolation is credited with no gain.
+    out[i].sigma_m = std::max(before.sigma_m, ranges[i].sigma_m);
+    out[i].obstructed = before.obstructed || ranges[i].obstructed;
+  }
   return out;
 }
 

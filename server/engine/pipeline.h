@@ -70,6 +70,11 @@ class Pipeline {
     double sigma_m = 0.0;
     absl::Time time;
   };
+  // A UWB cycle's corrected ranges (after the drop policy's hold).
+  struct UwbCycle {
+    absl::Time time;
+    std::vector<models::CorrectedRange> ranges;
+  };
   struct Track {
     TrackEstimate estimate;
     int hits = 0;
@@ -77,6 +82,16 @@ class Pipeline {
   };
 
   PipelineOutput ProcessUwb(const UwbRanging& r);
+  // Both mirror candidates (two anchors) or the unique least-squares fix;
+  // empty when the ranges give none (counted as an error).
+  std::vector<models::Gaussian2> SolveCandidates(const std::vector<models::CorrectedRange>& ranges);
+  // `ranges` (captured at `now`) and the previous cycle's, interpolated
+  // linearly to `at` in [previous, now); nullopt when off
+  // (fusion.interpolate_ranges), either cycle lacks a range, or the cycles
+  // are more than 2 x max_pairing_gap apart.
+  std::optional<std::vector<models::CorrectedRange>> InterpolatedRanges(
+      const std::optional<UwbCycle>& previous, absl::Time at, absl::Time now,
+      const std::vector<models::CorrectedRange>& ranges) const;
   PipelineOutput ProcessCamera(const PersonDetections& d);
   TargetEstimate NewEstimate(absl::Time t, TargetState state);
   // Assigns person fixes to tracks (greedy nearest neighbour inside the gate);
@@ -95,6 +110,7 @@ class Pipeline {
   std::optional<models::Gaussian2> last_target_;      // last published position
   std::optional<absl::Time> last_target_time_;
   std::optional<absl::Time> last_uwb_fix_time_;
+  std::optional<UwbCycle> last_cycle_;  // for interpolating to a frame's time
 
   std::map<uint64_t, Track> tracks_;
   uint64_t next_track_id_ = 1;

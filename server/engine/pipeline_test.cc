@@ -144,6 +144,68 @@ TEST(PipelineTest, FusionIsTheRangesAtTheFusedPointOrThePapersAsConfigured) {
   EXPECT_GT((means[0] - means[1]).norm(), 1e-3);  // the two are not the same fusion
 }
 
+// A person walking across the view at 1.5 m/s: the frame at 27 ms is fused
+// with the ranges interpolated to 27 ms between the cycles at 20 and 40 ms
+// (the ranges of the person where the camera saw them), and the estimate
+// and its UWB source carry the frame's time. Off, or without the cycle
+// before, the frame is fused with the 40 ms cycle's ranges at 40 ms.
+TEST(PipelineTest, AFrameIsFusedWithTheRangesAtItsCaptureTime) {
+  const auto at = [](int ms) { return Eigen::Vector2d(4.0, -0.5 + 1.5 * ms / 1000.0); };
+  for (const bool interpolate : {true, false}) {
+    auto c = Config();
+    c.fusion.interpolate_ranges = interpolate;
+    Pipeline p(c);
+    p.SetTarget("operators/alice");
+    p.Process(Ranges(c, at(20), 20));
+    p.Process(Frame(c, {at(27)}, 27));
+    const UwbRanging r40 = Ranges(c, at(40), 40);
+    auto out = p.Process(r40);
+    ASSERT_TRUE(out.target && out.target->position);
+    const TargetEstimate& e = *out.target;
+    ASSERT_EQ(e.sources.size(), 2u);
+    ASSERT_TRUE(e.sources[1].used);
+    EXPECT_EQ(e.measurement_time, T(interpolate ? 27 : 40));
+    EXPECT_EQ(e.sources[0].measurement_time, e.measurement_time);
+    EXPECT_EQ(e.sources[1].measurement_time, T(27));
+    // The fusion of the camera fix with these ranges.
+    std::vector<models::RangeObservation> observations;
+    const UwbRanging r20 = Ranges(c, at(20), 20);
+    for (size_t i = 0; i < c.uwb.anchors.size(); ++i) {
+      const double range = interpolate ? 0.65 * r20.ranges[i].range_m + 0.35 * r40.ranges[i].range_m
+                                       : r40.ranges[i].range_m;
+      observations.push_back({c.uwb.anchors[i].p_RA, range, c.uwb.anchors[i].sigma_m});
+    }
+    auto expected =
+        models::FuseRanges(e.sources[1].estimate, observations, c.uwb.baseline_sigma_m);
+    ASSERT_TRUE(expected.ok()) << expected.status();
+    EXPECT_TRUE(e.position->mean.isApprox(expected->mean, 1e-9)) << interpolate;
+    EXPECT_TRUE(e.position->cov.isApprox(expected->cov, 1e-9)) << interpolate;
+    // The UWB source is the closed-form fix of the same ranges.
+    auto fix = models::SolveTwoAnchors(c.uwb, observations[0].range_m, observations[1].range_m,
+                                       c.uwb.anchors[0].sigma_m, c.uwb.anchors[1].sigma_m);
+    ASSERT_TRUE(fix.ok());
+    EXPECT_TRUE(e.sources[0].estimate.mean.isApprox(fix->front.mean, 1e-9)) << interpolate;
+    if (interpolate) {
+      // Nearer where the person was at the frame than the 40 ms ranges put them.
+      EXPECT_LT((e.sources[0].estimate.mean - at(27)).norm(), 0.005);
+    }
+  }
+}
+
+TEST(PipelineTest, AFrameWithoutTheCycleBeforeItIsFusedWithTheNextCycle) {
+  auto c = Config();
+  Pipeline p(c);
+  p.SetTarget("operators/alice");
+  const Eigen::Vector2d op(4.0, 0.3);
+  p.Process(Ranges(c, op, 0));  // more than 2 x max_pairing_gap before the next
+  p.Process(Frame(c, {op}, 45));
+  auto out = p.Process(Ranges(c, op, 50));
+  ASSERT_TRUE(out.target && out.target->position);
+  ASSERT_EQ(out.target->sources.size(), 2u);
+  EXPECT_TRUE(out.target->sources[1].used);
+  EXPECT_EQ(out.target->measurement_time, T(50));
+}
+
 TEST(PipelineTest, CameraResolvesTheMirrorBehindTheBaseline) {
   auto c = Config();
   Pipeline p(c);

@@ -33,6 +33,9 @@ constexpr double kCameraOracleRadiusM = 1.0;
 constexpr double kIdentityRadiusM = 0.7;
 // Tracker outputs farther than this in time from a paired instant do not match it.
 constexpr absl::Duration kPairingTolerance = absl::Milliseconds(10);
+// The first tracker output after a paired instant matches it if this close
+// (one UWB period at 50 Hz).
+constexpr absl::Duration kAfterTolerance = absl::Milliseconds(20);
 // Margin of the per-frame pipeline's reorder window over the camera latency
 // (as server/engine/simulator_source.cc).
 constexpr absl::Duration kReorderMargin = absl::Milliseconds(20);
@@ -505,25 +508,39 @@ void ScoreAtPaired(const sim::Simulator& sim, const std::vector<Output>& outputs
   auto time_of = [&](size_t i) { return sorted[i]->estimate.measurement_time; };
   RmseAccumulator acc;
   for (const absl::Time t : instants) {
-    // First output at or after t, and the last one before it.
-    const auto after = std::lower_bound(
-        sorted.begin(), sorted.end(), t,
-        [](const Output* o, absl::Time x) { return o->estimate.measurement_time < x; });
     std::optional<size_t> pick;
     absl::Duration pick_dt = absl::InfiniteDuration();
-    if (after != sorted.end()) {
-      // The last published of those sharing that time.
-      const size_t first = static_cast<size_t>(after - sorted.begin());
-      size_t last = first;
-      while (last + 1 < sorted.size() && time_of(last + 1) == time_of(first)) ++last;
-      pick = last;
-      pick_dt = time_of(first) - t;
-    }
-    if (after != sorted.begin()) {
-      const size_t before = static_cast<size_t>(after - sorted.begin()) - 1;
-      if (t - time_of(before) < pick_dt) {
-        pick = before;
-        pick_dt = t - time_of(before);
+    // The last published of the outputs sharing the time of sorted[i].
+    auto last_at = [&](size_t i) {
+      while (i + 1 < sorted.size() && time_of(i + 1) == time_of(i)) ++i;
+      return i;
+    };
+    // The first output after t has seen what the fused estimate at t used:
+    // the frame, and the UWB cycle after it that the ranges were
+    // interpolated from (when the frame and a cycle coincide, the fused
+    // estimate took that cycle's ranges and the output is one cycle later).
+    const auto after = std::upper_bound(
+        sorted.begin(), sorted.end(), t,
+        [](absl::Time x, const Output* o) { return x < o->estimate.measurement_time; });
+    if (after != sorted.end() && time_of(after - sorted.begin()) - t <= kAfterTolerance) {
+      pick = last_at(static_cast<size_t>(after - sorted.begin()));
+      pick_dt = absl::ZeroDuration();
+    } else {
+      // Otherwise the nearest, within kPairingTolerance.
+      const auto at_or_after = std::lower_bound(
+          sorted.begin(), sorted.end(), t,
+          [](const Output* o, absl::Time x) { return o->estimate.measurement_time < x; });
+      if (at_or_after != sorted.end()) {
+        const size_t first = static_cast<size_t>(at_or_after - sorted.begin());
+        pick = last_at(first);
+        pick_dt = time_of(first) - t;
+      }
+      if (at_or_after != sorted.begin()) {
+        const size_t before = static_cast<size_t>(at_or_after - sorted.begin()) - 1;
+        if (t - time_of(before) < pick_dt) {
+          pick = before;
+          pick_dt = t - time_of(before);
+        }
       }
     }
     if (!pick || pick_dt > kPairingTolerance || !sorted[*pick]->estimate.position) {
@@ -1165,14 +1182,16 @@ RMSE per axis is `sqrt(mean(e_x^2))`, `sqrt(mean(e_y^2))`; the total is
   the number of frames scored.
 - **Per-frame fused and the pairs**: the per-frame pipeline's TRACKING outputs,
   i.e. a UWB fix fused with a camera fix (eq. 24-25). On exactly these paired
-  instants its UWB source (the mirror the pairing chose) is scored against the
-  truth at the UWB capture time and its camera source against the truth at the
-  camera frame's capture time (up to `fusion.max_pairing_gap` earlier or later).
-  Scoring the camera at its own time keeps the frame's age out of the camera's
-  error, so the fused estimate (scored at the UWB time, where the camera fix's
-  age is part of its error) has to beat a slightly flattered camera. "Fusion
-  beats both sensors" requires the fused RMSE to be below both sources' RMSE on
-  x and on y. The pipeline scored here is the paper's whatever
+  instants its UWB source (the mirror the pairing chose) and its camera source
+  are scored against the truth at their measurement times. With
+  `fusion.interpolate_ranges` (the default, decisions/0014) the frame is fused
+  with the ranges interpolated to its capture time between the UWB cycles
+  before and after it, and the fused estimate and its UWB source carry that
+  time: all three are scored at the frame's capture time. (A frame without the
+  cycle before it within 2 x `fusion.max_pairing_gap` is fused with the next
+  cycle's ranges at that cycle's time, up to `fusion.max_pairing_gap` after the
+  frame.) "Fusion beats both sensors" requires the fused RMSE to be below both
+  sources' RMSE on x and on y. The pipeline scored here is the paper's whatever
   `fusion.ranges_at_fused` says: the targets are defined against it.
 - **Per-frame fused, ranges at the fused point**: the same pipeline with
   `fusion.ranges_at_fused` (the default in `tetherd`): the camera fix fused
@@ -1182,8 +1201,11 @@ RMSE per axis is `sqrt(mean(e_x^2))`, `sqrt(mean(e_y^2))`; the total is
   paired instants. Informational: no target uses it.
 - **Tracker, all outputs**: every published estimate with a position,
   including re-published ones after a late camera frame re-ran the history.
-- **Tracker at the pairs**: for each per-frame paired instant, the tracker
-  output nearest in measurement time, within 10 ms. "Live" takes what was
+- **Tracker at the pairs**: for each per-frame paired instant, the first
+  tracker output after it, within 20 ms: the UWB cycle after the frame, whose
+  ranges the pairing interpolated from, so both estimates have seen the frame
+  and that cycle (the tracker publishes at UWB cycles). Without one, the
+  output nearest in time, within 10 ms. "Live" takes what was
   published then, before the camera frames still in flight (100 ms perception
   latency) arrived. "Revised" takes the tracker's revision of that instant
   after the late frames re-ran its history (`TrackerOutput::revised`): the
