@@ -214,7 +214,8 @@ PipelineOutput Pipeline::ProcessUwb(const UwbRanging& r) {
       absl::Time fuse_time = r.capture_time;
       if (auto at_frame = InterpolatedRanges(previous_cycle, frame->capture_time, r.capture_time,
                                              ranges)) {
-        const std::vector<models::Gaussian2> c = SolveCandidates(*at_frame);
+        const std::vector<models::Gaussian2> c =
+            SolveCandidates(*at_frame, /*count_errors=*/false);
         if (c.size() == candidates.size()) {
           fuse_ranges = std::move(*at_frame);
           fuse_uwb = c[chosen];
@@ -260,7 +261,7 @@ PipelineOutput Pipeline::ProcessUwb(const UwbRanging& r) {
 }
 
 std::vector<models::Gaussian2> Pipeline::SolveCandidates(
-    const std::vector<models::CorrectedRange>& ranges) {
+    const std::vector<models::CorrectedRange>& ranges, bool count_errors) {
   const auto& anchors = config_.uwb.anchors;
   std::vector<models::Gaussian2> candidates;
   const bool any_dropped =
@@ -270,7 +271,7 @@ std::vector<models::Gaussian2> Pipeline::SolveCandidates(
                                        ranges[0].sigma_m, ranges[1].sigma_m);
     if (fix.ok()) {
       candidates = {fix->front, fix->back};
-    } else {
+    } else if (count_errors) {
       ++uwb_counters_.errors;
     }
   } else if (anchors.size() >= 3) {
@@ -279,7 +280,7 @@ std::vector<models::Gaussian2> Pipeline::SolveCandidates(
     auto fix = models::SolveMultiAnchor(anchors, ranges, seed);
     if (fix.ok()) {
       candidates = {*fix};
-    } else {
+    } else if (count_errors) {
       ++uwb_counters_.errors;
     }
   }

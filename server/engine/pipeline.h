@@ -83,8 +83,10 @@ class Pipeline {
 
   PipelineOutput ProcessUwb(const UwbRanging& r);
   // Both mirror candidates (two anchors) or the unique least-squares fix;
-  // empty when the ranges give none (counted as an error).
-  std::vector<models::Gaussian2> SolveCandidates(const std::vector<models::CorrectedRange>& ranges);
+  // empty when the ranges give none (counted as a UWB error if
+  // `count_errors`: not for the interpolated ranges, which are not a cycle).
+  std::vector<models::Gaussian2> SolveCandidates(const std::vector<models::CorrectedRange>& ranges,
+                                                 bool count_errors = true);
   // `ranges` (captured at `now`) and the previous cycle's, interpolated
   // linearly to `at` in [previous, now); nullopt when off
   // (fusion.interpolate_ranges), either cycle lacks a range, or the cycles
