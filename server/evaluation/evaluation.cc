@@ -117,20 +117,33 @@ std::string TraceHeader() {
          "nees\n";
 }
 
-Identity ClassifyEstimate(const Eigen::Vector2d& p_R, const GroundTruth& truth, double radius_m) {
-  Identity label = Identity::kNobody;
+namespace {
+
+// The person nearest p_R within radius_m (inclusive), or nullptr. Strictly
+// nearer wins; on an exact tie the operator keeps it.
+const GroundTruth::Person* NearestPerson(const Eigen::Vector2d& p_R, const GroundTruth& truth,
+                                         double radius_m) {
+  const GroundTruth::Person* nearest = nullptr;
   double best = radius_m;
   for (const GroundTruth::Person& person : truth.people) {
     const double d = (person.p_R - p_R).norm();
-    if (d <= best) {
-      // Strictly nearer wins; on an exact tie the operator keeps it.
-      if (d < best || label == Identity::kNobody || person.is_operator) {
-        label = person.is_operator ? Identity::kOperator : Identity::kBystander;
-      }
+    if (d < best || (d == best && (nearest == nullptr || person.is_operator))) {
+      nearest = &person;
       best = d;
     }
   }
-  return label;
+  return nearest;
+}
+
+Identity IdentityOf(const GroundTruth::Person* person) {
+  if (person == nullptr) return Identity::kNobody;
+  return person->is_operator ? Identity::kOperator : Identity::kBystander;
+}
+
+}  // namespace
+
+Identity ClassifyEstimate(const Eigen::Vector2d& p_R, const GroundTruth& truth, double radius_m) {
+  return IdentityOf(NearestPerson(p_R, truth, radius_m));
 }
 
 void SwitchCounter::Transitions::Add(Identity label) {
@@ -150,21 +163,9 @@ void SwitchCounter::Add(const Eigen::Vector2d& p_R, const GroundTruth& truth, do
       break;
     }
   }
-  if (match == nullptr) {
-    double best = radius_m;
-    for (const GroundTruth::Person& person : truth.people) {
-      const double d = (person.p_R - p_R).norm();
-      // Strictly nearer wins; on an exact tie the operator keeps it.
-      if (d < best || (d == best && (match == nullptr || person.is_operator))) {
-        match = &person;
-        best = d;
-      }
-    }
-  }
+  if (match == nullptr) match = NearestPerson(p_R, truth, radius_m);
   matched_ = match != nullptr ? match->id : std::string();
-  const Identity label = match == nullptr     ? Identity::kNobody
-                         : match->is_operator ? Identity::kOperator
-                                              : Identity::kBystander;
+  const Identity label = IdentityOf(match);
   if (label == Identity::kOperator) ++operator_;
   if (label == Identity::kBystander) ++bystander_;
   persistent_.Add(label);
