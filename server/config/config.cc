@@ -510,7 +510,8 @@ void ReadUwb(Context& ctx, const YAML::Node& node, const std::string& path,
                        {"policy", Enum(ctx, &rule.policy,
                                        {{"drop", models::ObstructionPolicy::kDrop},
                                         {"inflate", models::ObstructionPolicy::kInflate}})},
-                       {"inflate_factor", Number(ctx, &rule.inflate_factor, Range::AtLeast(1.0))}});
+                       {"inflate_factor", Number(ctx, &rule.inflate_factor, Range::AtLeast(1.0))},
+                       {"nlos_bias_m", Number(ctx, &rule.nlos_bias_m, Range::AtLeast(0.0))}});
             }}});
 
   const std::string anchors_path = Join(path, "anchors");

@@ -206,6 +206,7 @@ uwb:
     max_cir_rise_time_ns: 12.5
     policy: drop
     inflate_factor: 3
+    nlos_bias_m: 0.2
 )");
   ASSERT_TRUE(c.ok()) << c.status();
   const models::UwbConfig& u = c->uwb;
@@ -228,6 +229,7 @@ uwb:
   EXPECT_EQ(u.obstruction.max_cir_rise_time_ns, 12.5);
   EXPECT_EQ(u.obstruction.policy, models::ObstructionPolicy::kDrop);
   EXPECT_DOUBLE_EQ(u.obstruction.inflate_factor, 3.0);
+  EXPECT_DOUBLE_EQ(u.obstruction.nlos_bias_m, 0.2);
 }
 
 TEST(ConfigTest, NullDisablesAnObstructionTest) {
@@ -507,6 +509,8 @@ TEST(ConfigTest, RangeErrors) {
               ElementsAre(Problem(1, 28, "fusion.gate_probability", "must be in (0, 1), got 1")));
   EXPECT_THAT(Problems("uwb: {obstruction: {inflate_factor: 0.5}}\n"),
               ElementsAre(Problem(1, 37, "uwb.obstruction.inflate_factor", "must be >= 1")));
+  EXPECT_THAT(Problems("uwb: {obstruction: {nlos_bias_m: -0.1}}\n"),
+              ElementsAre(Problem(1, 34, "uwb.obstruction.nlos_bias_m", "must be >= 0")));
   EXPECT_THAT(Problems("service: {heartbeat_ms: 0}\n"),
               ElementsAre(Problem(1, 25, "service.heartbeat_ms", "must be > 0")));
   EXPECT_THAT(Problems("service: {listen: localhost}\n"),

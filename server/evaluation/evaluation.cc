@@ -1160,16 +1160,18 @@ RMSE per axis is `sqrt(mean(e_x^2))`, `sqrt(mean(e_y^2))`; the total is
 `sqrt(mean(|e|^2))`.
 
 - **UWB only**: every UWB cycle, the ranges corrected by `models::CorrectRange`
-  (offset model, obstruction rule: obstructed ranges are inflated, or skipped
-  under the drop policy) and solved in closed form by
+  (offset model, obstruction rule: obstructed ranges are inflated and less
+  the mean NLOS bias, decisions/0015, or skipped under the drop policy) and
+  solved in closed form by
   `models::SolveTwoAnchors` (anchors 0 and 1). Of the two mirror solutions the
   one **nearest the truth** is scored: an oracle front/back choice, so this is
   the sensor's accuracy when the side is known, not what a UWB-only follower
   would achieve. Cycles without a fix (a dropped range, circles that do not
   meet) are counted, not scored. The 0.6 m baseline makes the fix accurate
   in range and poor across it (the paper's point), and an obstructed range
-  (a positive bias of 0.1-0.5 m) can push |d1 - d2| towards the baseline and
-  collapse the fix onto it, metres off: these rare cycles dominate the RMSE.
+  (a positive bias of 0.1-0.5 m, of which the correction leaves up to
+  +/- 0.2 m) can push |d1 - d2| towards the baseline and collapse the fix
+  onto it, metres off: these rare cycles dominate the RMSE.
   "Line of sight" scores only the cycles where the obstruction rule flags
   neither range (in the simulator it flags exactly the obstructed ones).
 - **Sensor consistency**: NEES and 95 % coverage (defined below) of the

@@ -195,7 +195,12 @@ absl::StatusOr<CorrectedRange> CorrectRange(const UwbAnchor& anchor, const Obstr
           return absl::InvalidArgumentError(absl::StrCat(
               "obstruction inflate_factor must be finite and >= 1, got ", rule.inflate_factor));
         }
+        if (!std::isfinite(rule.nlos_bias_m) || !(rule.nlos_bias_m >= 0.0)) {
+          return absl::InvalidArgumentError(absl::StrCat(
+              "obstruction nlos_bias_m must be finite and >= 0, got ", rule.nlos_bias_m));
+        }
         out.sigma_m *= rule.inflate_factor;
+        out.range_m = std::max(0.0, out.range_m - rule.nlos_bias_m);
         break;
     }
   }

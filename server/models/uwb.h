@@ -55,7 +55,7 @@ struct RangeDiagnostics {
 // What to do with a range that the obstruction rule flags.
 enum class ObstructionPolicy {
   kDrop,     // discard it (the caller holds the last good value, as in the paper)
-  kInflate,  // keep it with sigma multiplied by `inflate_factor`
+  kInflate,  // keep it, less `nlos_bias_m`, with sigma multiplied by `inflate_factor`
 };
 
 // Flags a range as obstructed (non-line-of-sight). A test that lacks its
@@ -67,6 +67,10 @@ struct ObstructionRule {
   std::optional<double> max_cir_rise_time_ns;         // flag if rise time > this
   ObstructionPolicy policy = ObstructionPolicy::kInflate;
   double inflate_factor = 4.0;
+  // Under kInflate, the mean excess subtracted from a flagged range [m]: with
+  // the direct path weakened or lost an obstructed range is long, never short,
+  // so the inflated sigma alone leaves it biased (decisions/0015).
+  double nlos_bias_m = 0.3;
 };
 
 // One anchor: its position in R, its nominal range sigma and offset model.

@@ -636,7 +636,7 @@ TEST(CorrectRangeTest, InvalidRangesAreErrors) {
 TEST(ObstructionRuleTest, PowerGapInflatesOrDrops) {
   UwbAnchor anchor;
   anchor.sigma_m = 0.05;
-  ObstructionRule rule;  // max gap 6 dB, inflate x4
+  ObstructionRule rule;  // max gap 6 dB, inflate x4, less 0.3 m
   UwbRange range;
   range.range_m = 4.0;
   range.diagnostics.rx_power_dbm = -80.0;
@@ -652,7 +652,7 @@ TEST(ObstructionRuleTest, PowerGapInflatesOrDrops) {
   EXPECT_TRUE(inflated->obstructed);
   EXPECT_FALSE(inflated->dropped);
   EXPECT_DOUBLE_EQ(inflated->sigma_m, 0.20);
-  EXPECT_DOUBLE_EQ(inflated->range_m, 4.0);
+  EXPECT_DOUBLE_EQ(inflated->range_m, 3.7);  // the mean NLOS excess removed
 
   rule.policy = ObstructionPolicy::kDrop;
   auto dropped = CorrectRange(anchor, rule, range);
@@ -660,6 +660,36 @@ TEST(ObstructionRuleTest, PowerGapInflatesOrDrops) {
   EXPECT_TRUE(dropped->obstructed);
   EXPECT_TRUE(dropped->dropped);
   EXPECT_EQ(dropped->sigma_m, 0.05);
+}
+
+TEST(ObstructionRuleTest, TheNlosBiasIsRemovedOnlyFromFlaggedRangesAndNeverBelowZero) {
+  UwbAnchor anchor;
+  anchor.sigma_m = 0.05;
+  anchor.offset.polynomial = {0.1};
+  ObstructionRule rule;
+  rule.nlos_bias_m = 0.25;
+  UwbRange range;
+  range.range_m = 2.0;
+  range.diagnostics.rx_power_dbm = -80.0;
+  range.diagnostics.first_path_power_dbm = -84.0;  // line of sight: offset only
+  auto los = CorrectRange(anchor, rule, range);
+  ASSERT_TRUE(los.ok());
+  EXPECT_DOUBLE_EQ(los->range_m, 1.9);
+
+  range.diagnostics.first_path_power_dbm = -90.0;  // flagged: offset and bias
+  auto nlos = CorrectRange(anchor, rule, range);
+  ASSERT_TRUE(nlos.ok());
+  EXPECT_DOUBLE_EQ(nlos->range_m, 1.65);
+
+  range.range_m = 0.3;  // shorter than offset + bias: a distance stays >= 0
+  auto near = CorrectRange(anchor, rule, range);
+  ASSERT_TRUE(near.ok());
+  EXPECT_EQ(near->range_m, 0.0);
+
+  rule.nlos_bias_m = -0.1;
+  auto bad = CorrectRange(anchor, rule, range);
+  ASSERT_FALSE(bad.ok());
+  EXPECT_THAT(bad.status().message(), HasSubstr("nlos_bias_m"));
 }
 
 TEST(ObstructionRuleTest, TestsWithoutTheirDiagnosticAreSkipped) {

@@ -492,6 +492,7 @@ std::string CalibrationYaml(const models::UwbConfig& base,
   absl::StrAppend(&y, "    policy: ", r.policy == models::ObstructionPolicy::kDrop ? "drop" : "inflate",
                   "\n");
   absl::StrAppend(&y, "    inflate_factor: ", FormatNumber(r.inflate_factor, 9), "\n");
+  absl::StrAppend(&y, "    nlos_bias_m: ", FormatNumber(r.nlos_bias_m, 9), "\n");
   return y;
 }
 

@@ -198,6 +198,7 @@ TEST(CalibrationTest, YamlRoundTripsThroughParseConfig) {
   EXPECT_FALSE(u.obstruction.max_cir_rise_time_ns.has_value());
   EXPECT_EQ(u.obstruction.policy, models::ObstructionPolicy::kDrop);
   EXPECT_EQ(u.obstruction.inflate_factor, base.uwb.obstruction.inflate_factor);
+  EXPECT_EQ(u.obstruction.nlos_bias_m, base.uwb.obstruction.nlos_bias_m);
 }
 
 TEST(CalibrationTest, CucudasluvFileReader) {
