@@ -141,6 +141,7 @@ absl::StatusOr<RecordingSamples> ReadRecordingSamples(const std::string& path,
   }
   const std::vector<models::UwbAnchor>& anchors = out.config.uwb.anchors;
   out.per_anchor.resize(anchors.size());
+  out.obstructed_per_anchor.resize(anchors.size());
 
   std::vector<TruthSample> truth;
   for (const v1::LogRecord& r : *records) {
@@ -199,16 +200,17 @@ absl::StatusOr<RecordingSamples> ReadRecordingSamples(const std::string& path,
         ++out.bad;
         continue;
       }
-      if (c->obstructed) {
-        ++out.obstructed;
-        continue;
-      }
       const double true_m = (*p - anchors[i].p_RA).norm();
       const double bin = std::floor(true_m / options.bin_m) * options.bin_m;
-      out.per_anchor[i].push_back(
-          {rr.range_m(), true_m,
-           absl::StrFormat("%s: %g-%g m", anchors[i].id, bin, bin + options.bin_m),
-           bin + 0.5 * options.bin_m, path});
+      CalibrationSample sample{rr.range_m(), true_m,
+                               absl::StrFormat("%s: %g-%g m", anchors[i].id, bin, bin + options.bin_m),
+                               bin + 0.5 * options.bin_m, path};
+      if (c->obstructed) {
+        ++out.obstructed;
+        out.obstructed_per_anchor[i].push_back(std::move(sample));
+        continue;
+      }
+      out.per_anchor[i].push_back(std::move(sample));
       ++out.used;
     }
   }
@@ -449,6 +451,25 @@ absl::StatusOr<OffsetFit> FitAndChoose(const std::vector<CalibrationSample>& sam
 
 // ---------------------------------------------------------------------------
 // Output.
+
+NlosExcess EstimateNlosExcess(const std::vector<std::vector<CalibrationSample>>& flagged_per_anchor,
+                              const std::vector<models::RangeOffsetModel>& offsets) {
+  NlosExcess out;
+  double sum = 0.0, sum2 = 0.0;
+  for (size_t i = 0; i < flagged_per_anchor.size() && i < offsets.size(); ++i) {
+    for (const CalibrationSample& s : flagged_per_anchor[i]) {
+      const double e = s.measured_m - offsets[i].Offset(s.measured_m) - s.true_m;
+      if (!std::isfinite(e)) continue;
+      sum += e;
+      sum2 += e * e;
+      ++out.n;
+    }
+  }
+  if (out.n == 0) return out;
+  out.mean_m = sum / out.n;
+  out.sd_m = std::sqrt(std::max(0.0, sum2 / out.n - out.mean_m * out.mean_m));
+  return out;
+}
 
 std::string CalibrationYaml(const models::UwbConfig& base,
                             const std::vector<AnchorCalibration>& anchors,

@@ -56,8 +56,8 @@ struct RecordingOptions {
 // with the recorded velocities, between the truth samples around each UWB
 // cycle) to each anchor of the recording's own configuration (its header's
 // config_yaml; empty = the built-in defaults). Ranges that the recorded
-// configuration's obstruction rule flags are left out (calibration uses line of
-// sight only), as are non-finite ones.
+// configuration's obstruction rule flags are kept apart (the offset fit uses
+// line of sight only; they give the NLOS excess); non-finite ones are dropped.
 struct RecordingSamples {
   std::string path;
   config::TetherConfig config;  // from the header
@@ -69,6 +69,8 @@ struct RecordingSamples {
   int no_truth = 0;     // no ground truth close enough in time
   int bad = 0;          // non-finite or negative range, or more ranges than anchors
   std::vector<std::vector<CalibrationSample>> per_anchor;  // config.uwb.anchors order
+  // The flagged ranges with their truth, for the NLOS excess (same order).
+  std::vector<std::vector<CalibrationSample>> obstructed_per_anchor;
 };
 absl::StatusOr<RecordingSamples> ReadRecordingSamples(const std::string& path,
                                                       const RecordingOptions& options = {});
@@ -147,6 +149,23 @@ struct OffsetFit {
 // Errors: no samples, or no candidate valid.
 absl::StatusOr<OffsetFit> FitAndChoose(const std::vector<CalibrationSample>& samples,
                                        const FitOptions& options = {});
+
+// ---------------------------------------------------------------------------
+// NLOS excess (models::ObstructionRule::nlos_bias_m).
+
+// Fewer flagged ranges than this leave nlos_bias_m as configured.
+inline constexpr int kMinNlosSamples = 100;
+
+// How much longer the flagged ranges are than line of sight explains: the
+// mean and spread of measured - offset(measured) - true over the flagged
+// samples of every anchor, each corrected by its own anchor's offset.
+struct NlosExcess {
+  int n = 0;
+  double mean_m = 0.0;
+  double sd_m = 0.0;
+};
+NlosExcess EstimateNlosExcess(const std::vector<std::vector<CalibrationSample>>& flagged_per_anchor,
+                              const std::vector<models::RangeOffsetModel>& offsets);
 
 // ---------------------------------------------------------------------------
 // Output.

@@ -259,6 +259,26 @@ absl::StatusOr<CalibrationRun> RunCalibration(const CalibrationInputs& in) {
     run.anchors.push_back(std::move(cal));
   }
 
+  // The NLOS excess of the recordings' flagged ranges, each after the offset
+  // its anchor has now (the new fit, else as configured).
+  std::vector<std::vector<CalibrationSample>> flagged;
+  std::vector<models::RangeOffsetModel> offsets;
+  for (const RecordingSamples& r : run.recordings) {
+    const auto& ra = r.config.uwb.anchors;
+    for (size_t i = 0; i < ra.size(); ++i) {
+      models::RangeOffsetModel offset = ra[i].offset;
+      for (const AnchorCalibration& a : run.anchors) {
+        if (a.anchor_id == ra[i].id && a.fit) offset = a.fit->offset;
+      }
+      flagged.push_back(r.obstructed_per_anchor[i]);
+      offsets.push_back(std::move(offset));
+    }
+  }
+  run.nlos = EstimateNlosExcess(flagged, offsets);
+  models::UwbConfig written = run.base.uwb;
+  run.nlos_written = run.nlos.n >= kMinNlosSamples;
+  if (run.nlos_written) written.obstruction.nlos_bias_m = std::max(0.0, run.nlos.mean_m);
+
   std::vector<std::string> comment = {
       "UWB range calibration written by `tether calibrate uwb` (docs/uwb-calibration.md).",
       "offset(d) = measured - true as a function of the measured range d; sigma_m = the",
@@ -276,7 +296,17 @@ absl::StatusOr<CalibrationRun> RunCalibration(const CalibrationInputs& in) {
         a.fit->chosen.kind == OffsetCandidate::Kind::kPolynomial ? "the polynomial extrapolates"
                                                                  : "the table is clamped"));
   }
-  run.yaml = CalibrationYaml(run.base.uwb, run.anchors, comment);
+  if (run.nlos_written) {
+    comment.push_back(absl::StrFormat(
+        "obstruction.nlos_bias_m: the mean excess of %d flagged ranges of the recordings over "
+        "their offset model (sd %.3f m).",
+        run.nlos.n, run.nlos.sd_m));
+  } else {
+    comment.push_back(absl::StrFormat(
+        "obstruction.nlos_bias_m: as configured (%d flagged ranges with truth, fewer than %d).",
+        run.nlos.n, kMinNlosSamples));
+  }
+  run.yaml = CalibrationYaml(written, run.anchors, comment);
   return run;
 }
 
@@ -584,8 +614,9 @@ std::string CalibrationMarkdown(const CalibrationRun& run, const std::string& co
                     "None given. `--recording FILE` adds tetherd recordings that carry ground "
                     "truth (the simulator's): the operator's true position, interpolated to each "
                     "UWB cycle, gives the true range to every anchor; ranges the recorded "
-                    "obstruction rule flags are left out. `calibration_test` recovers the "
-                    "simulator's built-in offsets this way to 1 cm.\n\n");
+                    "obstruction rule flags are left out of the offset fit and give "
+                    "`obstruction.nlos_bias_m`, their mean excess over it. `calibration_test` "
+                    "recovers the simulator's built-in offsets this way to 1 cm.\n\n");
   } else {
     absl::StrAppend(&md, "## Recordings\n\n",
                     "| recording | source | UWB cycles | ranges | used (LOS, with truth) | flagged "
@@ -595,6 +626,19 @@ std::string CalibrationMarkdown(const CalibrationRun& run, const std::string& co
                       " | ", r.used, " | ", r.obstructed, " | ", r.no_truth, " | ", r.bad, " |\n");
     }
     absl::StrAppend(&md, "\n");
+    if (run.nlos_written) {
+      absl::StrAppend(&md, absl::StrFormat(
+                               "The %d flagged ranges are %+.1f cm longer than their offset "
+                               "model explains (sd %.1f cm): written as `obstruction.nlos_bias_m` "
+                               "([decisions/0015](decisions/0015-obstructed-ranges-less-their-"
+                               "mean-bias.md)).\n\n",
+                               run.nlos.n, 100.0 * run.nlos.mean_m, 100.0 * run.nlos.sd_m));
+    } else {
+      absl::StrAppend(&md, absl::StrFormat("%d flagged ranges with truth, fewer than the %d that "
+                                           "`obstruction.nlos_bias_m` is measured from: left as "
+                                           "configured.\n\n",
+                                           run.nlos.n, kMinNlosSamples));
+    }
   }
 
   // Per anchor.

@@ -77,6 +77,10 @@ struct CalibrationRun {
   std::vector<std::string> cucudasluv_anchors;
   std::vector<RecordingSamples> recordings;
   std::vector<AnchorCalibration> anchors;  // base.uwb.anchors order
+  // The recordings' flagged ranges after each anchor's offset; written as
+  // nlos_bias_m when there are at least kMinNlosSamples.
+  NlosExcess nlos;
+  bool nlos_written = false;
   std::string yaml;
 };
 

@@ -285,10 +285,30 @@ TEST(CalibrationTest, RecoversTheSimulatorsOffsetsFromARecording) {
     // The simulator's LOS noise is the anchor's sigma_m, 0.05 m.
     EXPECT_NEAR(fit.sigma_m, 0.05, 0.005);
   }
+  // The flagged ranges' excess: what the simulator added to them (its
+  // episode biases, drawn in [0.1, 0.5] m, and tripled noise), measured here
+  // against its own offsets and the truth.
+  double excess = 0.0;
+  int flagged = 0;
+  for (size_t i = 0; i < 2; ++i) {
+    const models::RangeOffsetModel truth = sim::BuiltInRangeOffset(i);
+    for (const CalibrationSample& f : r->obstructed_per_anchor[i]) {
+      excess += f.measured_m - truth.Offset(f.measured_m) - f.true_m;
+      ++flagged;
+    }
+  }
+  ASSERT_GE(flagged, kMinNlosSamples);
+  excess /= flagged;
+  EXPECT_EQ(run->nlos.n, flagged);
+  EXPECT_TRUE(run->nlos_written);
+  EXPECT_NEAR(run->nlos.mean_m, excess, 0.01);  // the fitted offsets are within 1 cm
+  EXPECT_GT(run->nlos.mean_m, 0.1);
+  EXPECT_LT(run->nlos.mean_m, 0.5);
   // The written configuration parses and carries the fits.
   absl::StatusOr<config::TetherConfig> parsed = config::ParseConfig(run->yaml);
   ASSERT_TRUE(parsed.ok()) << parsed.status() << "\n" << run->yaml;
   EXPECT_FALSE(parsed->uwb.anchors[0].offset.empty());
+  EXPECT_NEAR(parsed->uwb.obstruction.nlos_bias_m, run->nlos.mean_m, 1e-6);
   EXPECT_THAT(CalibrationMarkdown(*run, "tether calibrate uwb"), HasSubstr("## Recordings"));
   std::remove(path.c_str());
 }
