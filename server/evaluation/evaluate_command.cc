@@ -32,15 +32,21 @@ std::string EvaluateUsage() {
   return absl::StrCat(
       "Usage: tether evaluate [--scenario NAME ...] [--seed N] [--duration S]\n"
       "                       [--config FILE] [--markdown FILE] [--trace FILE]\n"
-      "Runs simulator scenarios as fast as possible and prints one JSON object per\n"
-      "scenario per line: sensor, per-frame fusion and tracker accuracy against the\n"
-      "ground truth, and the accuracy targets (docs/accuracy.md).\n\n"
+      "       tether evaluate --recording FILE ... [--config FILE] [--markdown FILE]\n"
+      "                       [--trace FILE]\n"
+      "Runs simulator scenarios (or tetherd recordings with ground truth) as fast as\n"
+      "possible and prints one JSON object per scenario per line: sensor, per-frame\n"
+      "fusion and tracker accuracy against the ground truth, and the accuracy\n"
+      "targets (docs/accuracy.md).\n\n"
       "  --scenario NAME  a scenario to run (repeatable; default: all of ",
       absl::StrJoin(KnownScenarios(), ", "),
       ")\n"
       "  --seed N         simulator seed (default 1)\n"
       "  --duration S     simulated seconds per scenario (default 60)\n"
-      "  --config FILE    configuration file (default: the built-in defaults)\n"
+      "  --recording FILE a recording to evaluate instead (repeatable): its inputs in\n"
+      "                   arrival order against its ground-truth records\n"
+      "  --config FILE    configuration file (default: the built-in defaults; for a\n"
+      "                   recording, the configuration in its header)\n"
       "  --markdown FILE  also write the whole report as Markdown\n"
       "  --trace FILE     also write one CSV row per scored output (error, covariance,\n"
       "                   NEES, state) for every estimator\n"
@@ -53,7 +59,7 @@ absl::StatusOr<EvaluateArgs> ParseEvaluateArgs(absl::Span<const std::string> arg
        seen_trace = false;
   ASSIGN_OR_RETURN(const tools::Flags flags,
                    tools::SplitFlags(args, {"--scenario", "--seed", "--duration", "--config",
-                                            "--markdown", "--trace"}));
+                                            "--markdown", "--trace", "--recording"}));
   parsed.help = flags.help;
   for (const tools::Flag& flag : flags.flags) {
     const std::string& name = flag.name;
@@ -71,6 +77,8 @@ absl::StatusOr<EvaluateArgs> ParseEvaluateArgs(absl::Span<const std::string> arg
             "--scenario \"", *value, "\": unknown scenario; known: ", absl::StrJoin(known, ", ")));
       }
       parsed.scenarios.push_back(*value);
+    } else if (name == "--recording") {
+      parsed.recordings.push_back(*value);
     } else if (name == "--seed") {
       if (absl::Status s = once(&seen_seed); !s.ok()) return s;
       uint64_t seed = 0;
@@ -101,6 +109,14 @@ absl::StatusOr<EvaluateArgs> ParseEvaluateArgs(absl::Span<const std::string> arg
       parsed.markdown_path = *value;
     }
   }
+  if (!parsed.recordings.empty()) {
+    if (!parsed.scenarios.empty() || seen_seed || seen_duration) {
+      return absl::InvalidArgumentError(
+          "--recording: not with --scenario, --seed or --duration (a recording brings its own "
+          "inputs and length)");
+    }
+    return parsed;
+  }
   if (parsed.scenarios.empty()) parsed.scenarios = KnownScenarios();
   return parsed;
 }
@@ -118,6 +134,9 @@ int RunEvaluateCommand(absl::Span<const std::string> args, std::ostream& out, st
   }
   config::TetherConfig base;
   if (!config::LoadToolConfig("tether evaluate", parsed->config_path, err, &base)) return 2;
+  // A recording runs with its own configuration unless --config names one.
+  const std::optional<config::TetherConfig> recording_config =
+      parsed->config_path.empty() ? std::nullopt : std::optional<config::TetherConfig>(base);
 
   std::ofstream trace;
   if (!parsed->trace_path.empty()) {
@@ -130,6 +149,17 @@ int RunEvaluateCommand(absl::Span<const std::string> args, std::ostream& out, st
   }
 
   std::vector<ScenarioResult> results;
+  for (const std::string& path : parsed->recordings) {
+    absl::StatusOr<ScenarioResult> result =
+        RunRecording(path, recording_config, trace.is_open() ? &trace : nullptr);
+    if (!result.ok()) {
+      err << "tether evaluate: recording " << path << ": " << result.status().message() << "\n";
+      return absl::IsInvalidArgument(result.status()) ? 2 : 1;
+    }
+    out << ScenarioJson(*result) << "\n";
+    out.flush();
+    results.push_back(*std::move(result));
+  }
   for (const std::string& scenario : parsed->scenarios) {
     EvaluationOptions options;
     options.scenario = scenario;

@@ -1,10 +1,12 @@
 #pragma once
-// `tether evaluate`: runs seeded simulator scenarios as fast as possible and
-// prints one JSON object per scenario per line (server/evaluation/evaluation.h,
-// docs/accuracy.md):
+// `tether evaluate`: runs seeded simulator scenarios, or recordings with
+// ground truth, as fast as possible and prints one JSON object per scenario or
+// recording per line (server/evaluation/evaluation.h, docs/accuracy.md):
 //
 //   tether evaluate [--scenario NAME ...] [--seed N] [--duration S]
-//                   [--config FILE] [--markdown FILE]
+//                   [--config FILE] [--markdown FILE] [--trace FILE]
+//   tether evaluate --recording FILE ... [--config FILE] [--markdown FILE]
+//                   [--trace FILE]
 //
 // Exit status: 0 success; 1 a scenario failed to run or the Markdown file
 // could not be written; 2 bad arguments or a configuration that cannot be
@@ -23,6 +25,7 @@ namespace tether::evaluation {
 
 struct EvaluateArgs {
   std::vector<std::string> scenarios;  // --scenario NAME (repeatable); empty: all seven
+  std::vector<std::string> recordings; // --recording FILE (repeatable; instead of scenarios)
   uint64_t seed = 1;                   // --seed N
   double duration_s = 60.0;            // --duration S (> 0)
   std::string config_path;             // --config FILE ("" = DefaultConfig())
@@ -35,7 +38,8 @@ struct EvaluateArgs {
 // `--flag=value` both work. Errors (InvalidArgument) name the argument:
 // unknown flags, missing values, an unknown scenario (listing the known
 // ones), a seed that is not an integer in [0, 2^63 - 1], a duration that is not a
-// positive finite number of seconds.
+// positive finite number of seconds, --recording with --scenario, --seed or
+// --duration (a recording has its own).
 absl::StatusOr<EvaluateArgs> ParseEvaluateArgs(absl::Span<const std::string> args);
 
 std::string EvaluateUsage();

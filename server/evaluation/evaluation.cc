@@ -13,6 +13,8 @@
 #include "server/common/status_macros.h"
 #include "server/engine/ordered_queue.h"
 #include "server/engine/pipeline.h"
+#include "server/engine/source.h"
+#include "server/recording/recording.h"
 #include "server/models/camera.h"
 #include "server/models/uwb.h"
 #include "server/sim/scenarios.h"
@@ -310,10 +312,81 @@ const GroundTruth::Person* FindOperator(const GroundTruth& truth) {
   return nullptr;
 }
 
-// The operator's true position at t, in R.
-Eigen::Vector2d OperatorAt(const sim::Simulator& sim, absl::Time t) {
-  const GroundTruth truth = sim.TruthAt(t);
-  const GroundTruth::Person* op = FindOperator(truth);
+// Where the people truly were: the simulator's exact paths, or a recording's
+// ground-truth samples.
+class Truth {
+ public:
+  virtual ~Truth() = default;
+  // Everyone at t (no people: t is outside what the source knows).
+  virtual GroundTruth At(absl::Time t) const = 0;
+  virtual absl::Time start() const = 0;
+};
+
+class SimulatorTruth final : public Truth {
+ public:
+  explicit SimulatorTruth(const sim::Simulator& sim) : sim_(sim) {}
+  GroundTruth At(absl::Time t) const override { return sim_.TruthAt(t); }
+  absl::Time start() const override { return sim_.start_time(); }
+
+ private:
+  const sim::Simulator& sim_;
+};
+
+// A recording's ground truth: each person's position between the samples
+// around t, cubic Hermite with the recorded velocities (as the UWB
+// calibration reads it); nobody where the samples are more than kMaxGap
+// apart or t is outside them.
+class RecordedTruth final : public Truth {
+ public:
+  static constexpr absl::Duration kMaxGap = absl::Milliseconds(250);
+
+  RecordedTruth(absl::Time start, std::vector<GroundTruth> samples)
+      : start_(start), samples_(std::move(samples)) {
+    std::stable_sort(samples_.begin(), samples_.end(),
+                     [](const GroundTruth& a, const GroundTruth& b) { return a.time < b.time; });
+  }
+  bool empty() const { return samples_.empty(); }
+  absl::Time start() const override { return start_; }
+
+  GroundTruth At(absl::Time t) const override {
+    GroundTruth out;
+    out.time = t;
+    const auto hi = std::lower_bound(
+        samples_.begin(), samples_.end(), t,
+        [](const GroundTruth& g, absl::Time x) { return g.time < x; });
+    if (hi != samples_.end() && hi->time == t) return *hi;
+    if (hi == samples_.end() || hi == samples_.begin()) return out;
+    const GroundTruth& a = *(hi - 1);
+    const GroundTruth& b = *hi;
+    if (b.time - a.time > kMaxGap) return out;
+    const double dt = absl::ToDoubleSeconds(b.time - a.time);
+    const double u = absl::ToDoubleSeconds(t - a.time) / dt;
+    const double h00 = 2 * u * u * u - 3 * u * u + 1, h10 = u * u * u - 2 * u * u + u;
+    const double h01 = -2 * u * u * u + 3 * u * u, h11 = u * u * u - u * u;
+    for (const GroundTruth::Person& pa : a.people) {
+      for (const GroundTruth::Person& pb : b.people) {
+        if (pb.id != pa.id) continue;
+        GroundTruth::Person p = pa;
+        p.p_R = h00 * pa.p_R + h10 * dt * pa.v_R + h01 * pb.p_R + h11 * dt * pb.v_R;
+        p.v_R = (1.0 - u) * pa.v_R + u * pb.v_R;
+        out.people.push_back(std::move(p));
+      }
+    }
+    out.p_OR = (1.0 - u) * a.p_OR + u * b.p_OR;
+    out.robot_yaw_rad = a.robot_yaw_rad + u * std::remainder(b.robot_yaw_rad - a.robot_yaw_rad,
+                                                             2.0 * 3.14159265358979323846);
+    return out;
+  }
+
+ private:
+  absl::Time start_;
+  std::vector<GroundTruth> samples_;
+};
+
+// The operator's true position at t, in R (NaN when unknown).
+Eigen::Vector2d OperatorAt(const Truth& truth, absl::Time t) {
+  const GroundTruth g = truth.At(t);
+  const GroundTruth::Person* op = FindOperator(g);
   return op != nullptr ? op->p_R : Eigen::Vector2d(kNaN, kNaN);
 }
 
@@ -400,7 +473,7 @@ void WriteTraceRow(std::ostream* trace, const std::string& scenario, const char*
                             P(0, 0), P(0, 1), P(1, 1), nees);
 }
 
-EstimatorResult ScoreEstimator(const sim::Simulator& sim, const std::vector<Output>& outputs,
+EstimatorResult ScoreEstimator(const Truth& truth_source, const std::vector<Output>& outputs,
                                const std::vector<VisibilitySample>& visibility,
                                std::ostream* trace = nullptr, const std::string& scenario = "",
                                const char* estimator = "") {
@@ -419,12 +492,12 @@ EstimatorResult ScoreEstimator(const sim::Simulator& sim, const std::vector<Outp
     states.Add(e.state);
     reacquisition.AddOutput(e.measurement_time, o.available_time, e.state);
     if (!e.position) continue;
-    const GroundTruth truth = sim.TruthAt(e.measurement_time);
+    const GroundTruth truth = truth_source.At(e.measurement_time);
     const GroundTruth::Person* op = FindOperator(truth);
     if (op == nullptr) continue;
     const Eigen::Vector2d error = e.position->mean - op->p_R;
     if (trace != nullptr) {
-      WriteTraceRow(trace, scenario, estimator, sim.start_time(), e, op->p_R, error);
+      WriteTraceRow(trace, scenario, estimator, truth_source.start(), e, op->p_R, error);
     }
     rmse.Add(error);
     consistency.Add(error, e.position->cov);
@@ -471,7 +544,7 @@ const SourceFix* FindSource(const TargetEstimate& e, SourceFix::Sensor sensor) {
 
 // The per-frame pipeline's paired instants: TRACKING outputs with a position
 // and both sources used.
-std::vector<absl::Time> ScorePaired(const sim::Simulator& sim, const std::vector<Output>& outputs,
+std::vector<absl::Time> ScorePaired(const Truth& truth, const std::vector<Output>& outputs,
                                     PerFrameResult* result) {
   std::vector<absl::Time> instants;
   RmseAccumulator fused, uwb, camera;
@@ -482,10 +555,14 @@ std::vector<absl::Time> ScorePaired(const sim::Simulator& sim, const std::vector
     const SourceFix* u = FindSource(e, SourceFix::Sensor::kUwb);
     const SourceFix* c = FindSource(e, SourceFix::Sensor::kCamera);
     if (u == nullptr || c == nullptr) continue;
+    const Eigen::Vector2d truth_f = OperatorAt(truth, e.measurement_time);
+    const Eigen::Vector2d truth_u = OperatorAt(truth, u->measurement_time);
+    const Eigen::Vector2d truth_c = OperatorAt(truth, c->measurement_time);
+    if (!truth_f.allFinite() || !truth_u.allFinite() || !truth_c.allFinite()) continue;
     instants.push_back(e.measurement_time);
-    fused.Add(e.position->mean - OperatorAt(sim, e.measurement_time));
-    uwb.Add(u->estimate.mean - OperatorAt(sim, u->measurement_time));
-    camera.Add(c->estimate.mean - OperatorAt(sim, c->measurement_time));
+    fused.Add(e.position->mean - truth_f);
+    uwb.Add(u->estimate.mean - truth_u);
+    camera.Add(c->estimate.mean - truth_c);
     gap_sum += absl::ToDoubleSeconds(absl::AbsDuration(u->measurement_time - c->measurement_time));
   }
   result->fused = ToRmse(fused);
@@ -497,7 +574,7 @@ std::vector<absl::Time> ScorePaired(const sim::Simulator& sim, const std::vector
 }
 
 // Tracker RMSE at the paired instants.
-void ScoreAtPaired(const sim::Simulator& sim, const std::vector<Output>& outputs,
+void ScoreAtPaired(const Truth& truth, const std::vector<Output>& outputs,
                    const std::vector<absl::Time>& instants, TrackerResult* result) {
   // Outputs by measurement time; publication order kept among equal times.
   std::vector<const Output*> sorted;
@@ -549,7 +626,12 @@ void ScoreAtPaired(const sim::Simulator& sim, const std::vector<Output>& outputs
       continue;
     }
     const TargetEstimate& e = sorted[*pick]->estimate;
-    acc.Add(e.position->mean - OperatorAt(sim, e.measurement_time));
+    const Eigen::Vector2d p = OperatorAt(truth, e.measurement_time);
+    if (!p.allFinite()) {
+      ++result->paired_unmatched;  // no truth there (a recording's gap)
+      continue;
+    }
+    acc.Add(e.position->mean - p);
   }
   result->at_paired = ToRmse(acc);
 }
@@ -562,7 +644,10 @@ Targets ScoreTargets(const ScenarioResult& r) {
         pf.fused.x_m < pf.uwb_source.x_m && pf.fused.x_m < pf.camera_source.x_m &&
         pf.fused.y_m < pf.uwb_source.y_m && pf.fused.y_m < pf.camera_source.y_m;
   }
-  const bool switch_scenario = r.scenario == "crossing" || r.scenario == "default";
+  // A recording is held to "no switch" whenever its truth has bystanders.
+  const bool switch_scenario = r.recording.empty()
+                                   ? r.scenario == "crossing" || r.scenario == "default"
+                                   : r.bystanders > 0;
   for (int v = 0; v < 2; ++v) {
     const TrackerResult& tr = r.trackers[v];
     t.tracker_vs_fusion_ratio[v] = kNaN;
@@ -577,6 +662,153 @@ Targets ScoreTargets(const ScenarioResult& r) {
     if (re.returns > 0) t.reacquisition[v] = re.missed == 0 && re.max_s <= kReacquireMaxS;
   }
   return t;
+}
+
+}  // namespace
+
+namespace {
+
+// The evaluation proper, on inputs in arrival order: the sensors alone, the
+// per-frame pipeline through a reorder queue of `reorder_window`, and both
+// trackers, scored against `truth`. Target changes in `events` go to the
+// pipelines and trackers in order; ground-truth events are skipped (`truth`
+// has them).
+ScenarioResult EvaluateInputs(const config::TetherConfig& config, const Truth& truth,
+                              std::vector<SourceEvent> events, absl::Time end,
+                              absl::Duration reorder_window, const EvaluationOptions& options,
+                              ScenarioResult result) {
+  // The paper's per-frame fusion (eq. 24-25) is the reference the targets are
+  // defined against; the same pipeline with the ranges linearised at the
+  // fused position is scored beside it (decisions/0012).
+  config::TetherConfig paper_config = config;
+  paper_config.fusion.ranges_at_fused = false;
+  config::TetherConfig ranges_config = config;
+  ranges_config.fusion.ranges_at_fused = true;
+  Pipeline pipeline(paper_config);
+  Pipeline pipeline_ranges(ranges_config);
+  OrderedQueue queue(reorder_window);
+
+  std::array<config::TetherConfig, 2> tracker_configs = {config, config};
+  tracker_configs[0].tracking.uwb_update = config::UwbUpdate::kRanges;
+  tracker_configs[1].tracking.uwb_update = config::UwbUpdate::kClosedForm;
+  std::array<std::unique_ptr<tracking::Tracker>, 2> trackers;
+  for (int v = 0; v < 2; ++v) {
+    trackers[v] = std::make_unique<tracking::Tracker>(tracker_configs[v]);
+  }
+
+  SensorAccumulator uwb_alone, uwb_alone_los, camera_alone;
+  std::vector<VisibilitySample> visibility;
+  std::vector<Output> pipeline_outputs;
+  std::vector<Output> pipeline_ranges_outputs;
+  std::array<std::vector<Output>, 2> tracker_outputs;
+  std::array<std::vector<Output>, 2> tracker_revised;  // fixed-lag revisions
+
+  auto run_pipeline = [&](std::vector<Measurement>* ready, absl::Time now) {
+    for (const Measurement& m : *ready) {
+      PipelineOutput out = pipeline.Process(m);
+      if (out.target) pipeline_outputs.push_back({now, std::move(*out.target)});
+      PipelineOutput out_ranges = pipeline_ranges.Process(m);
+      if (out_ranges.target)
+        pipeline_ranges_outputs.push_back({now, std::move(*out_ranges.target)});
+    }
+    ready->clear();
+  };
+
+  std::vector<Measurement> ready;
+  for (SourceEvent& event : events) {
+    if (auto* change = std::get_if<TargetChange>(&event.payload)) {
+      for (Pipeline* p : {&pipeline, &pipeline_ranges}) {
+        p->SetTarget(change->operator_name, change->body_templates);
+      }
+      for (auto& tracker : trackers) {
+        tracker->SetTarget(change->operator_name, change->face_templates, change->body_templates);
+      }
+      continue;
+    }
+    Measurement* mp = std::get_if<Measurement>(&event.payload);
+    if (mp == nullptr) continue;  // ground truth: `truth` has it
+    Measurement m = std::move(*mp);
+
+    // Sensors alone.
+    if (const auto* r = std::get_if<UwbRanging>(&m)) {
+      ++result.uwb_cycles;
+      const Eigen::Vector2d p = OperatorAt(truth, r->capture_time);
+      if (p.allFinite()) {
+        ScoreUwbAlone(config, *r, p, &uwb_alone, &uwb_alone_los, &result.uwb_unsolved);
+      }
+    } else if (const auto* d = std::get_if<PersonDetections>(&m)) {
+      ++result.camera_frames;
+      const Eigen::Vector2d p = OperatorAt(truth, d->capture_time);
+      if (p.allFinite()) {
+        const bool in_view = OperatorInView(config, p);
+        if (in_view) ++result.operator_in_view_frames;
+        visibility.push_back({d->capture_time, in_view});
+        ScoreCameraAlone(config, *d, p, &camera_alone);
+      }
+    }
+
+    // The trackers, in arrival order.
+    for (int v = 0; v < 2; ++v) {
+      tracking::TrackerOutput out = trackers[v]->Process(m);
+      for (TargetEstimate& e : out.revised) {
+        tracker_revised[v].push_back({event.available_time, std::move(e)});
+      }
+      if (out.target) tracker_outputs[v].push_back({event.available_time, std::move(*out.target)});
+    }
+
+    // The per-frame pipeline, through the engine's reorder queue.
+    queue.Push(std::move(m));
+    queue.Release(event.available_time, &ready);
+    run_pipeline(&ready, event.available_time);
+  }
+  queue.Drain(&ready);
+  run_pipeline(&ready, end);
+
+  result.uwb_only = ToRmse(uwb_alone.rmse);
+  result.uwb_only_los = ToRmse(uwb_alone_los.rmse);
+  result.camera_only = ToRmse(camera_alone.rmse);
+  result.uwb_only_nees = ToConsistency(uwb_alone.consistency);
+  result.uwb_only_los_nees = ToConsistency(uwb_alone_los.consistency);
+  result.camera_only_nees = ToConsistency(camera_alone.consistency);
+
+  result.per_frame.estimator = ScoreEstimator(truth, pipeline_outputs, visibility, options.trace,
+                                              result.scenario, "per_frame");
+  const std::vector<absl::Time> paired = ScorePaired(truth, pipeline_outputs, &result.per_frame);
+  result.per_frame.late_measurements = queue.late();
+  {
+    PerFrameResult ranges_at_fused;
+    ScorePaired(truth, pipeline_ranges_outputs, &ranges_at_fused);
+    result.per_frame.fused_ranges_at_fused = ranges_at_fused.fused;
+  }
+
+  for (int v = 0; v < 2; ++v) {
+    TrackerResult& tr = result.trackers[v];
+    tr.variant = kVariantNames[v];
+    tr.estimator =
+        ScoreEstimator(truth, tracker_outputs[v], visibility, options.trace, result.scenario,
+                       v == 0 ? "tracker_ranges" : "tracker_closed_form");
+    ScoreAtPaired(truth, tracker_outputs[v], paired, &tr);
+    {
+      // Revisions come after the live outputs of the same instant, so the
+      // "last published" pick takes them.
+      std::vector<Output> with_revisions = tracker_outputs[v];
+      for (const Output& o : tracker_revised[v]) with_revisions.push_back(o);
+      std::stable_sort(
+          with_revisions.begin(), with_revisions.end(),
+          [](const Output& a, const Output& b) { return a.available_time < b.available_time; });
+      TrackerResult revised;
+      ScoreAtPaired(truth, with_revisions, paired, &revised);
+      tr.at_paired_revised = revised.at_paired;
+    }
+    const tracking::TrackerCounters& counters = trackers[v]->counters();
+    tr.late = counters.late;
+    tr.too_late = counters.too_late;
+    tr.operator_switches = counters.operator_switches;
+    tr.mirror_splits = counters.mirror_splits;
+    tr.mirror_swaps = counters.mirror_swaps;
+  }
+  result.targets = ScoreTargets(result);
+  return result;
 }
 
 }  // namespace
@@ -601,62 +833,20 @@ absl::StatusOr<ScenarioResult> RunScenario(const config::TetherConfig& base,
   ASSIGN_OR_RETURN(std::unique_ptr<sim::Simulator> sim,
                    sim::Simulator::Create(config, start, sim_options));
 
-  // The paper's per-frame fusion (eq. 24-25) is the reference the targets are
-  // defined against; the same pipeline with the ranges linearised at the
-  // fused position is scored beside it (decisions/0012).
-  config::TetherConfig paper_config = config;
-  paper_config.fusion.ranges_at_fused = false;
-  config::TetherConfig ranges_config = config;
-  ranges_config.fusion.ranges_at_fused = true;
-  Pipeline pipeline(paper_config);
-  Pipeline pipeline_ranges(ranges_config);
-  for (Pipeline* p : {&pipeline, &pipeline_ranges}) {
-    p->SetTarget(kOperatorName, {sim->BodyIdentity(kOperatorId)});
-  }
-  OrderedQueue queue(absl::Seconds(config.simulator.camera_latency_s) + kReorderMargin);
-
-  std::array<config::TetherConfig, 2> tracker_configs = {config, config};
-  tracker_configs[0].tracking.uwb_update = config::UwbUpdate::kRanges;
-  tracker_configs[1].tracking.uwb_update = config::UwbUpdate::kClosedForm;
-  std::array<std::unique_ptr<tracking::Tracker>, 2> trackers;
-  for (int v = 0; v < 2; ++v) {
-    trackers[v] = std::make_unique<tracking::Tracker>(tracker_configs[v]);
-    trackers[v]->SetTarget(kOperatorName, {sim->FaceIdentity(kOperatorId)},
-                           {sim->BodyIdentity(kOperatorId)});
-  }
-
-  ScenarioResult result;
-  result.scenario = options.scenario;
-  result.seed = options.seed;
-  result.duration_s = options.duration_s;
-  result.bystanders = config.simulator.bystanders;
-
-  SensorAccumulator uwb_alone, uwb_alone_los, camera_alone;
-  std::vector<VisibilitySample> visibility;
-  std::vector<Output> pipeline_outputs;
-  std::vector<Output> pipeline_ranges_outputs;
-  std::array<std::vector<Output>, 2> tracker_outputs;
-  std::array<std::vector<Output>, 2> tracker_revised;  // fixed-lag revisions
-
-  auto run_pipeline = [&](std::vector<Measurement>* ready, absl::Time now) {
-    for (const Measurement& m : *ready) {
-      PipelineOutput out = pipeline.Process(m);
-      if (out.target) pipeline_outputs.push_back({now, std::move(*out.target)});
-      PipelineOutput out_ranges = pipeline_ranges.Process(m);
-      if (out_ranges.target)
-        pipeline_ranges_outputs.push_back({now, std::move(*out_ranges.target)});
-    }
-    ready->clear();
-  };
-
-  std::vector<sim::SimEvent> events;
-  std::vector<Measurement> ready;
+  // The operator is followed from the start, with the simulator's identities.
+  std::vector<SourceEvent> events;
+  TargetChange target;
+  target.operator_name = kOperatorName;
+  target.face_templates = {sim->FaceIdentity(kOperatorId)};
+  target.body_templates = {sim->BodyIdentity(kOperatorId)};
+  events.push_back({start, std::move(target)});
+  std::vector<sim::SimEvent> step;
   absl::Time until = start;
   while (!sim->finished()) {
     until = std::min(until + kStepSlice, sim->end_time());
-    events.clear();
-    sim->Step(until, &events);
-    for (sim::SimEvent& event : events) {
+    step.clear();
+    sim->Step(until, &step);
+    for (sim::SimEvent& event : step) {
       if (std::holds_alternative<GroundTruth>(event.payload)) continue;  // TruthAt instead
       Measurement m = std::visit(
           [](auto& payload) -> Measurement {
@@ -668,85 +858,81 @@ absl::StatusOr<ScenarioResult> RunScenario(const config::TetherConfig& base,
             }
           },
           event.payload);
-
-      // Sensors alone.
-      if (const auto* r = std::get_if<UwbRanging>(&m)) {
-        ++result.uwb_cycles;
-        ScoreUwbAlone(config, *r, OperatorAt(*sim, r->capture_time), &uwb_alone, &uwb_alone_los,
-                      &result.uwb_unsolved);
-      } else if (const auto* d = std::get_if<PersonDetections>(&m)) {
-        ++result.camera_frames;
-        const Eigen::Vector2d truth = OperatorAt(*sim, d->capture_time);
-        const bool in_view = OperatorInView(config, truth);
-        if (in_view) ++result.operator_in_view_frames;
-        visibility.push_back({d->capture_time, in_view});
-        ScoreCameraAlone(config, *d, truth, &camera_alone);
-      }
-
-      // The trackers, in arrival order.
-      for (int v = 0; v < 2; ++v) {
-        tracking::TrackerOutput out = trackers[v]->Process(m);
-        for (TargetEstimate& e : out.revised) {
-          tracker_revised[v].push_back({event.available_time, std::move(e)});
-        }
-        if (out.target)
-          tracker_outputs[v].push_back({event.available_time, std::move(*out.target)});
-      }
-
-      // The per-frame pipeline, through the engine's reorder queue.
-      queue.Push(std::move(m));
-      queue.Release(event.available_time, &ready);
-      run_pipeline(&ready, event.available_time);
+      events.push_back({event.available_time, std::move(m)});
     }
   }
-  queue.Drain(&ready);
-  run_pipeline(&ready, sim->end_time());
 
-  result.uwb_only = ToRmse(uwb_alone.rmse);
-  result.uwb_only_los = ToRmse(uwb_alone_los.rmse);
-  result.camera_only = ToRmse(camera_alone.rmse);
-  result.uwb_only_nees = ToConsistency(uwb_alone.consistency);
-  result.uwb_only_los_nees = ToConsistency(uwb_alone_los.consistency);
-  result.camera_only_nees = ToConsistency(camera_alone.consistency);
+  ScenarioResult result;
+  result.scenario = options.scenario;
+  result.seed = options.seed;
+  result.duration_s = options.duration_s;
+  result.bystanders = config.simulator.bystanders;
+  const SimulatorTruth truth(*sim);
+  return EvaluateInputs(config, truth, std::move(events), sim->end_time(),
+                        absl::Seconds(config.simulator.camera_latency_s) + kReorderMargin, options,
+                        std::move(result));
+}
 
-  result.per_frame.estimator = ScoreEstimator(*sim, pipeline_outputs, visibility, options.trace,
-                                              options.scenario, "per_frame");
-  const std::vector<absl::Time> paired = ScorePaired(*sim, pipeline_outputs, &result.per_frame);
-  result.per_frame.late_measurements = queue.late();
-  {
-    PerFrameResult ranges_at_fused;
-    ScorePaired(*sim, pipeline_ranges_outputs, &ranges_at_fused);
-    result.per_frame.fused_ranges_at_fused = ranges_at_fused.fused;
+absl::StatusOr<ScenarioResult> RunRecording(const std::string& path,
+                                            const std::optional<config::TetherConfig>& config_in,
+                                            std::ostream* trace) {
+  ASSIGN_OR_RETURN(const std::vector<v1::LogRecord> records, recording::ReadAll(path));
+  if (records.empty() || !records.front().has_header()) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(path, ": not a recording (the first record is not a header)"));
   }
+  const v1::RecordingHeader& header = records.front().header();
+  config::TetherConfig config = config::DefaultConfig();
+  if (config_in) {
+    config = *config_in;
+  } else if (!header.config_yaml().empty()) {
+    ASSIGN_OR_RETURN(config, config::ParseConfig(header.config_yaml(),
+                                                 absl::StrCat(path, " (header config)")));
+  }
+  // A simulator recording runs with the calibration it ran with (as tetherd
+  // replays it): anchors without an offset model get the simulated sensor's.
+  if (header.source() == "simulator") sim::CalibrateForSimulator(&config);
+  if (config.uwb.anchors.size() < 2) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "uwb.anchors: the evaluation needs at least two anchors, got ", config.uwb.anchors.size()));
+  }
+  ASSIGN_OR_RETURN(std::unique_ptr<SourceInterface> source, MakeReplaySource(path));
+  std::vector<SourceEvent> events;
+  source->Poll(absl::InfiniteFuture(), &events);
 
-  for (int v = 0; v < 2; ++v) {
-    TrackerResult& tr = result.trackers[v];
-    tr.variant = kVariantNames[v];
-    tr.estimator =
-        ScoreEstimator(*sim, tracker_outputs[v], visibility, options.trace, options.scenario,
-                       v == 0 ? "tracker_ranges" : "tracker_closed_form");
-    ScoreAtPaired(*sim, tracker_outputs[v], paired, &tr);
-    {
-      // Revisions come after the live outputs of the same instant, so the
-      // "last published" pick takes them.
-      std::vector<Output> with_revisions = tracker_outputs[v];
-      for (const Output& o : tracker_revised[v]) with_revisions.push_back(o);
-      std::stable_sort(
-          with_revisions.begin(), with_revisions.end(),
-          [](const Output& a, const Output& b) { return a.available_time < b.available_time; });
-      TrackerResult revised;
-      ScoreAtPaired(*sim, with_revisions, paired, &revised);
-      tr.at_paired_revised = revised.at_paired;
+  std::vector<GroundTruth> truth_samples;
+  absl::Duration max_delay = absl::ZeroDuration();
+  int bystanders = 0;
+  for (const SourceEvent& e : events) {
+    if (const auto* g = std::get_if<GroundTruth>(&e.payload)) {
+      int others = 0;
+      for (const GroundTruth::Person& p : g->people) others += p.is_operator ? 0 : 1;
+      bystanders = std::max(bystanders, others);
+      truth_samples.push_back(*g);
+    } else if (const auto* m = std::get_if<Measurement>(&e.payload)) {
+      max_delay = std::max(max_delay, e.available_time - CaptureTime(*m));
     }
-    const tracking::TrackerCounters& counters = trackers[v]->counters();
-    tr.late = counters.late;
-    tr.too_late = counters.too_late;
-    tr.operator_switches = counters.operator_switches;
-    tr.mirror_splits = counters.mirror_splits;
-    tr.mirror_swaps = counters.mirror_swaps;
   }
-  result.targets = ScoreTargets(result);
-  return result;
+  const RecordedTruth truth(source->start_time(), std::move(truth_samples));
+  if (truth.empty()) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        path, ": the recording has no ground truth, so there is nothing to score against "
+              "(tetherd records it for simulator runs; a hardware recording needs an external "
+              "reference)"));
+  }
+
+  ScenarioResult result;
+  const size_t slash = path.find_last_of('/');
+  result.scenario = slash == std::string::npos ? path : path.substr(slash + 1);
+  result.recording = path;
+  result.seed = header.source() == "simulator" ? config.simulator.seed : 0;
+  const absl::Time end = events.empty() ? source->start_time() : events.back().available_time;
+  result.duration_s = absl::ToDoubleSeconds(end - source->start_time());
+  result.bystanders = bystanders;
+  EvaluationOptions options;
+  options.trace = trace;
+  return EvaluateInputs(config, truth, std::move(events), end, max_delay + kReorderMargin,
+                        options, std::move(result));
 }
 
 // ---------------------------------------------------------------------------
@@ -818,6 +1004,7 @@ std::string ScenarioJson(const ScenarioResult& r) {
   tools::JsonWriter w;
   w.BeginObject();
   w.Key("scenario").String(r.scenario);
+  if (!r.recording.empty()) w.Key("recording").String(r.recording);
   w.Key("seed").Int(static_cast<int64_t>(r.seed));
   w.Key("duration_s").Number(r.duration_s);
   w.Key("bystanders").Int(r.bystanders);
@@ -944,12 +1131,24 @@ std::string SwitchCell(const Switches& s) {
 
 std::string MarkdownReport(const std::vector<ScenarioResult>& results, const std::string& command) {
   std::string md;
-  absl::StrAppend(&md, "# Accuracy against the simulator's ground truth\n\n");
+  const bool recordings = !results.empty() && !results[0].recording.empty();
+  absl::StrAppend(&md, recordings ? "# Accuracy against the recordings' ground truth\n\n"
+                                  : "# Accuracy against the simulator's ground truth\n\n");
   absl::StrAppend(&md, "Generated by `", command,
                   "`; do not edit by hand, re-run the command (it is deterministic: the same "
                   "build gives the same file). Method and metrics: [below](#what-is-measured); "
                   "code: `server/evaluation/`.\n\n");
-  if (!results.empty()) {
+  if (recordings) {
+    std::vector<std::string> names;
+    for (const ScenarioResult& r : results) {
+      names.push_back(absl::StrCat("`", r.recording, "` (", tools::FormatNumber(r.duration_s, 6),
+                                   " s, ", r.bystanders, " bystanders)"));
+    }
+    absl::StrAppend(&md, "Recordings ", absl::StrJoin(names, ", "),
+                    ", each scored against its own ground-truth records. RMSE in metres as x "
+                    "(forward) / y (left) / total, in the robot frame R; n = number of instants "
+                    "scored.\n\n");
+  } else if (!results.empty()) {
     std::vector<std::string> names;
     for (const ScenarioResult& r : results) names.push_back(absl::StrCat("`", r.scenario, "`"));
     absl::StrAppend(&md, "Scenarios ", absl::StrJoin(names, ", "), "; seed ", results[0].seed, ", ",
@@ -1142,6 +1341,20 @@ through the engine's reorder queue (`OrderedQueue`, window = camera latency +
 trackers (`server/tracking/tracker.h`) in arrival order, one per UWB update
 variant. The followed operator is `operators/sim-operator`; the trackers get
 the simulated operator's face and body identity vectors as templates.
+
+**Recordings.** `tether evaluate --recording FILE` runs the same estimators
+on a `tetherd --record` file: its inputs in their recorded arrival order (as
+`tetherd --replay` feeds them), its target changes where they were recorded,
+the configuration in its header (or `--config`; a simulator recording gets
+the simulator's calibration, as the replay does), a reorder window of the
+largest recorded capture-to-arrival delay + 20 ms, and its ground-truth
+records as the truth (cubic Hermite between samples up to 250 ms apart;
+outputs outside them are not scored). A recording without ground truth is
+refused: there is nothing to score against. "No switch" applies when its
+truth has bystanders. A simulator run recorded with its target from the start
+gives the scenario's counts and, within 2 mm, its errors
+(`RunRecordingTest`); `tetherd` sets the simulated operator 100 ms into the
+run, so its recordings' tracker figures differ a little from the scenario's.
 
 **Configuration.** `DefaultConfig()` (or `--config FILE`) with the
 simulator's scenario, seed and duration set. Every UWB anchor without an

@@ -1,7 +1,7 @@
 #pragma once
 // Accuracy evaluation against the simulator's ground truth (docs/accuracy.md):
-// runs one seeded scenario as fast as possible (no threads, no wall clock) and
-// measures, against the operator's true position in the robot frame R at each
+// runs one seeded scenario, or a recording with ground truth, as fast as
+// possible (no threads, no wall clock) and measures, against the operator's true position in the robot frame R at each
 // estimate's measurement time,
 //   - each sensor alone: the closed-form two-anchor UWB fix (eq. 4-7, on the
 //     corrected ranges, with the mirror solution nearest the truth: an oracle
@@ -23,7 +23,7 @@
 //
 // The accumulators are small value classes (thread-compatible). RunScenario
 // is a pure function of its arguments (deterministic, bit for bit for one
-// build); it reads no files and no clock.
+// build); it reads no files and no clock. RunRecording reads its file.
 
 #include <array>
 #include <cstdint>
@@ -287,7 +287,8 @@ struct Targets {
 };
 
 struct ScenarioResult {
-  std::string scenario;
+  std::string scenario;   // the scenario's name, or the recording's file name
+  std::string recording;  // the recording's path (RunRecording); empty for a scenario
   uint64_t seed = 0;
   double duration_s = 0.0;
   int bystanders = 0;
@@ -347,6 +348,21 @@ config::TetherConfig EvaluationConfig(const config::TetherConfig& base,
 // anchors, a duration that is not positive and finite.
 absl::StatusOr<ScenarioResult> RunScenario(const config::TetherConfig& base,
                                            const EvaluationOptions& options);
+
+// Evaluates a tetherd recording (server/recording) as RunScenario evaluates a
+// scenario: its inputs in their recorded arrival order (the replay's, through
+// MakeReplaySource), its target changes where they were recorded (the
+// operator and the templates the tracker matched against), scored against
+// its ground-truth records (interpolated between samples up to 250 ms apart;
+// outputs outside them are not scored). `config`: the configuration to run
+// with; nullopt = the recording's own (its header; empty = the built-in
+// defaults). The reorder window is the largest recorded capture-to-arrival
+// delay plus 20 ms. Errors: unreadable or malformed recordings (naming the
+// record), no ground truth (nothing to score: a tetherd simulator run records
+// it, hardware needs an external reference), fewer than two UWB anchors.
+absl::StatusOr<ScenarioResult> RunRecording(const std::string& path,
+                                            const std::optional<config::TetherConfig>& config,
+                                            std::ostream* trace = nullptr);
 
 // ---------------------------------------------------------------------------
 // Writers.

@@ -16,6 +16,8 @@
 #include "gtest/gtest.h"
 #include "server/config/config.h"
 #include "server/evaluation/evaluate_command.h"
+#include "server/protoconv/protoconv.h"
+#include "server/recording/recording.h"
 #include "server/sim/simulator.h"
 
 namespace tether::evaluation {
@@ -658,6 +660,152 @@ TEST(EvaluateCommandTest, PrintsOneLinePerScenarioAndWritesMarkdown) {
                 out2, err2),
             1);
   EXPECT_THAT(err2.str(), HasSubstr("--markdown /nonexistent-dir/x.md"));
+}
+
+// ---- Recordings.
+
+// A scenario as tetherd records a simulator run: header, the operator's
+// target change, every input at its arrival time, the ground truth.
+std::string RecordScenario(const std::string& name, const EvaluationOptions& options,
+                           bool with_truth = true) {
+  const config::TetherConfig config = EvaluationConfig(config::DefaultConfig(), options);
+  sim::SimulatorOptions sim_options;
+  for (const models::UwbAnchor& a : config.uwb.anchors) {
+    sim_options.true_range_offsets.push_back(a.offset);
+  }
+  const absl::Time start = absl::FromUnixSeconds(1'700'000'000);
+  absl::StatusOr<std::unique_ptr<sim::Simulator>> sim =
+      sim::Simulator::Create(config, start, sim_options);
+  EXPECT_TRUE(sim.ok()) << sim.status();
+  if (!sim.ok()) return "";
+  std::vector<sim::SimEvent> events;
+  (*sim)->Step((*sim)->end_time(), &events);
+  const std::string path = ::testing::TempDir() + "/" + name;
+  absl::StatusOr<std::unique_ptr<recording::RecordingWriter>> w =
+      recording::RecordingWriter::Open(path);
+  EXPECT_TRUE(w.ok()) << w.status();
+  if (!w.ok()) return "";
+  v1::LogRecord header;
+  header.mutable_header()->set_source("simulator");
+  *header.mutable_header()->mutable_start_time() = protoconv::ToProto(start);
+  EXPECT_TRUE((*w)->Write(header).ok());
+  v1::LogRecord target;
+  *target.mutable_time() = protoconv::ToProto(start);
+  target.mutable_set_target()->set_operator_("operators/sim-operator");
+  for (const std::vector<float>& e : {(*sim)->FaceIdentity("operator")}) {
+    target.mutable_set_target()->add_face_templates()->mutable_values()->Add(e.begin(), e.end());
+  }
+  for (const std::vector<float>& e : {(*sim)->BodyIdentity("operator")}) {
+    target.mutable_set_target()->add_body_templates()->mutable_values()->Add(e.begin(), e.end());
+  }
+  EXPECT_TRUE((*w)->Write(target).ok());
+  for (sim::SimEvent& e : events) {
+    if (const auto* g = std::get_if<GroundTruth>(&e.payload)) {
+      if (with_truth) {
+        v1::LogRecord r = protoconv::ToRecord(*g);
+        *r.mutable_arrival_time() = protoconv::ToProto(e.available_time);
+        EXPECT_TRUE((*w)->Write(r).ok());
+      }
+      continue;
+    }
+    Measurement m = std::visit(
+        [](auto& payload) -> Measurement {
+          using T = std::decay_t<decltype(payload)>;
+          if constexpr (std::is_same_v<T, GroundTruth>) {
+            return Odometry();  // unreachable: handled above
+          } else {
+            return Measurement(payload);
+          }
+        },
+        e.payload);
+    EXPECT_TRUE((*w)->Write(protoconv::ToRecord(m, e.available_time)).ok());
+  }
+  EXPECT_TRUE((*w)->Flush().ok());
+  return path;
+}
+
+// The same inputs from a file: the sensors, the pipeline and the trackers see
+// what they see in RunScenario, so every count matches and the errors differ
+// only by the truth's interpolation between its recorded samples.
+TEST(RunRecordingTest, ASimulatorRecordingScoresAsItsScenario) {
+  EvaluationOptions options;
+  options.scenario = "crossing";
+  options.duration_s = 20.0;
+  const std::string path = RecordScenario("crossing.tlog", options);
+  ASSERT_FALSE(path.empty());
+  const absl::StatusOr<ScenarioResult> live = RunScenario(config::DefaultConfig(), options);
+  const absl::StatusOr<ScenarioResult> replayed = RunRecording(path, std::nullopt);
+  ASSERT_TRUE(live.ok()) << live.status();
+  ASSERT_TRUE(replayed.ok()) << replayed.status();
+  EXPECT_EQ(replayed->scenario, "crossing.tlog");
+  EXPECT_EQ(replayed->recording, path);
+  EXPECT_EQ(replayed->bystanders, live->bystanders);
+  EXPECT_EQ(replayed->uwb_cycles, live->uwb_cycles);
+  EXPECT_EQ(replayed->camera_frames, live->camera_frames);
+  EXPECT_EQ(replayed->uwb_only.n, live->uwb_only.n);
+  EXPECT_NEAR(replayed->uwb_only.total_m, live->uwb_only.total_m, 0.002);
+  EXPECT_EQ(replayed->camera_only.n, live->camera_only.n);
+  EXPECT_NEAR(replayed->camera_only.total_m, live->camera_only.total_m, 0.002);
+  EXPECT_EQ(replayed->per_frame.fused.n, live->per_frame.fused.n);
+  EXPECT_GT(replayed->per_frame.fused.n, 100);
+  EXPECT_NEAR(replayed->per_frame.fused.total_m, live->per_frame.fused.total_m, 0.002);
+  for (int v = 0; v < 2; ++v) {
+    SCOPED_TRACE(live->trackers[v].variant);
+    const TrackerResult& a = live->trackers[v];
+    const TrackerResult& b = replayed->trackers[v];
+    EXPECT_EQ(b.estimator.outputs, a.estimator.outputs);
+    EXPECT_EQ(b.estimator.with_position, a.estimator.with_position);
+    EXPECT_NEAR(b.estimator.all.total_m, a.estimator.all.total_m, 0.002);
+    EXPECT_NEAR(b.estimator.consistency.coverage95, a.estimator.consistency.coverage95, 0.01);
+    EXPECT_EQ(b.at_paired.n, a.at_paired.n);
+    EXPECT_NEAR(b.at_paired_revised.total_m, a.at_paired_revised.total_m, 0.002);
+    EXPECT_EQ(b.estimator.identity.switches, a.estimator.identity.switches);
+    for (int i = 0; i < kNumTargetStates; ++i) {
+      EXPECT_DOUBLE_EQ(b.estimator.time_in_state[i], a.estimator.time_in_state[i]) << i;
+    }
+  }
+  // Bystanders in its truth: the no-switch target applies.
+  EXPECT_TRUE(replayed->targets.no_bystander_switch[0].has_value());
+  EXPECT_THAT(ScenarioJson(*replayed),
+              StartsWith("{\"scenario\":\"crossing.tlog\",\"recording\":"));
+  std::remove(path.c_str());
+}
+
+TEST(RunRecordingTest, ErrorsNameTheFileAndWhatIsMissing) {
+  EvaluationOptions options;
+  options.scenario = "straight_walk";
+  options.duration_s = 2.0;
+  const std::string path = RecordScenario("no_truth.tlog", options, /*with_truth=*/false);
+  ASSERT_FALSE(path.empty());
+  const absl::StatusOr<ScenarioResult> r = RunRecording(path, std::nullopt);
+  ASSERT_FALSE(r.ok());
+  EXPECT_TRUE(absl::IsInvalidArgument(r.status())) << r.status();
+  EXPECT_THAT(r.status().message(), HasSubstr("no ground truth"));
+  EXPECT_THAT(r.status().message(), HasSubstr(path));
+  std::remove(path.c_str());
+
+  const std::string junk = ::testing::TempDir() + "/junk.tlog";
+  std::ofstream(junk, std::ios::binary) << "not a recording at all";
+  EXPECT_FALSE(RunRecording(junk, std::nullopt).ok());
+  std::remove(junk.c_str());
+  EXPECT_FALSE(RunRecording(::testing::TempDir() + "/missing.tlog", std::nullopt).ok());
+}
+
+TEST(EvaluateCommandTest, EvaluatesARecording) {
+  EvaluationOptions options;
+  options.scenario = "leave_fov";
+  options.duration_s = 3.0;
+  const std::string path = RecordScenario("cli.tlog", options);
+  ASSERT_FALSE(path.empty());
+  std::ostringstream out, err;
+  ASSERT_EQ(RunEvaluateCommand({"--recording", path}, out, err), 0) << err.str();
+  const std::string printed = out.str();
+  EXPECT_THAT(printed, StartsWith("{\"scenario\":\"cli.tlog\",\"recording\":\"" + path));
+  EXPECT_EQ(std::count(printed.begin(), printed.end(), '\n'), 1);
+  std::ostringstream out2, err2;
+  EXPECT_EQ(RunEvaluateCommand({"--recording", path, "--scenario", "behind"}, out2, err2), 2);
+  EXPECT_THAT(err2.str(), HasSubstr("--recording: not with --scenario"));
+  std::remove(path.c_str());
 }
 
 }  // namespace
