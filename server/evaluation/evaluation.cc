@@ -913,15 +913,12 @@ absl::StatusOr<ScenarioResult> RunRecording(const std::string& path,
       max_delay = std::max(max_delay, e.available_time - CaptureTime(*m));
     }
   }
+  // Without ground truth (a hardware recording) only what needs none is
+  // measured: the time in each state and the counters; every error is empty.
   const RecordedTruth truth(source->start_time(), std::move(truth_samples));
-  if (truth.empty()) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        path, ": the recording has no ground truth, so there is nothing to score against "
-              "(tetherd records it for simulator runs; a hardware recording needs an external "
-              "reference)"));
-  }
 
   ScenarioResult result;
+  result.ground_truth = !truth.empty();
   const size_t slash = path.find_last_of('/');
   result.scenario = slash == std::string::npos ? path : path.substr(slash + 1);
   result.recording = path;
@@ -1004,7 +1001,10 @@ std::string ScenarioJson(const ScenarioResult& r) {
   tools::JsonWriter w;
   w.BeginObject();
   w.Key("scenario").String(r.scenario);
-  if (!r.recording.empty()) w.Key("recording").String(r.recording);
+  if (!r.recording.empty()) {
+    w.Key("recording").String(r.recording);
+    w.Key("ground_truth").Bool(r.ground_truth);
+  }
   w.Key("seed").Int(static_cast<int64_t>(r.seed));
   w.Key("duration_s").Number(r.duration_s);
   w.Key("bystanders").Int(r.bystanders);
@@ -1144,10 +1144,18 @@ std::string MarkdownReport(const std::vector<ScenarioResult>& results, const std
       names.push_back(absl::StrCat("`", r.recording, "` (", tools::FormatNumber(r.duration_s, 6),
                                    " s, ", r.bystanders, " bystanders)"));
     }
+    std::vector<std::string> without;
+    for (const ScenarioResult& r : results) {
+      if (!r.ground_truth) without.push_back(absl::StrCat("`", r.scenario, "`"));
+    }
     absl::StrAppend(&md, "Recordings ", absl::StrJoin(names, ", "),
-                    ", each scored against its own ground-truth records. RMSE in metres as x "
-                    "(forward) / y (left) / total, in the robot frame R; n = number of instants "
-                    "scored.\n\n");
+                    ", each scored against its own ground-truth records",
+                    without.empty() ? ""
+                                    : absl::StrCat(" (", absl::StrJoin(without, ", "),
+                                                   ": none, so only the time in each state and "
+                                                   "the counters)"),
+                    ". RMSE in metres as x (forward) / y (left) / total, in the robot frame R; "
+                    "n = number of instants scored.\n\n");
   } else if (!results.empty()) {
     std::vector<std::string> names;
     for (const ScenarioResult& r : results) names.push_back(absl::StrCat("`", r.scenario, "`"));
@@ -1349,9 +1357,10 @@ the configuration in its header (or `--config`; a simulator recording gets
 the simulator's calibration, as the replay does), a reorder window of the
 largest recorded capture-to-arrival delay + 20 ms, and its ground-truth
 records as the truth (cubic Hermite between samples up to 250 ms apart;
-outputs outside them are not scored). A recording without ground truth is
-refused: there is nothing to score against. "No switch" applies when its
-truth has bystanders. A simulator run recorded with its target from the start
+outputs outside them are not scored). A recording without ground truth (from
+the robot's sensors) gives what needs none: the time in each state and the
+trackers' counters, every error empty (JSON `"ground_truth": false`, errors
+null). "No switch" applies when its truth has bystanders. A simulator run recorded with its target from the start
 gives the scenario's counts and, within 2 mm, its errors
 (`RunRecordingTest`); `tetherd` sets the simulated operator 100 ms into the
 run, so its recordings' tracker figures differ a little from the scenario's.

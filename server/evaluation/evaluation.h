@@ -289,6 +289,7 @@ struct Targets {
 struct ScenarioResult {
   std::string scenario;   // the scenario's name, or the recording's file name
   std::string recording;  // the recording's path (RunRecording); empty for a scenario
+  bool ground_truth = true;  // false: a recording without it (errors not scored)
   uint64_t seed = 0;
   double duration_s = 0.0;
   int bystanders = 0;
@@ -354,12 +355,12 @@ absl::StatusOr<ScenarioResult> RunScenario(const config::TetherConfig& base,
 // MakeReplaySource), its target changes where they were recorded (the
 // operator and the templates the tracker matched against), scored against
 // its ground-truth records (interpolated between samples up to 250 ms apart;
-// outputs outside them are not scored). `config`: the configuration to run
+// outputs outside them are not scored; without any, only the time in each
+// state and the counters are measured). `config`: the configuration to run
 // with; nullopt = the recording's own (its header; empty = the built-in
 // defaults). The reorder window is the largest recorded capture-to-arrival
 // delay plus 20 ms. Errors: unreadable or malformed recordings (naming the
-// record), no ground truth (nothing to score: a tetherd simulator run records
-// it, hardware needs an external reference), fewer than two UWB anchors.
+// record), fewer than two UWB anchors.
 absl::StatusOr<ScenarioResult> RunRecording(const std::string& path,
                                             const std::optional<config::TetherConfig>& config,
                                             std::ostream* trace = nullptr);

@@ -771,19 +771,41 @@ TEST(RunRecordingTest, ASimulatorRecordingScoresAsItsScenario) {
   std::remove(path.c_str());
 }
 
-TEST(RunRecordingTest, ErrorsNameTheFileAndWhatIsMissing) {
+// A recording from the robot's own sensors has no truth: the states and
+// counters are still measured, the errors are empty, no target applies.
+TEST(RunRecordingTest, WithoutGroundTruthOnlyTheStatesAreMeasured) {
   EvaluationOptions options;
-  options.scenario = "straight_walk";
-  options.duration_s = 2.0;
+  options.scenario = "leave_fov";
+  options.duration_s = 10.0;
   const std::string path = RecordScenario("no_truth.tlog", options, /*with_truth=*/false);
   ASSERT_FALSE(path.empty());
+  const absl::StatusOr<ScenarioResult> live = RunScenario(config::DefaultConfig(), options);
   const absl::StatusOr<ScenarioResult> r = RunRecording(path, std::nullopt);
-  ASSERT_FALSE(r.ok());
-  EXPECT_TRUE(absl::IsInvalidArgument(r.status())) << r.status();
-  EXPECT_THAT(r.status().message(), HasSubstr("no ground truth"));
-  EXPECT_THAT(r.status().message(), HasSubstr(path));
+  ASSERT_TRUE(live.ok()) << live.status();
+  ASSERT_TRUE(r.ok()) << r.status();
+  EXPECT_FALSE(r->ground_truth);
+  EXPECT_EQ(r->uwb_cycles, live->uwb_cycles);
+  EXPECT_EQ(r->uwb_only.n, 0);
+  EXPECT_EQ(r->per_frame.fused.n, 0);
+  for (int v = 0; v < 2; ++v) {
+    const TrackerResult& t = r->trackers[v];
+    EXPECT_EQ(t.estimator.all.n, 0);
+    EXPECT_EQ(t.estimator.outputs, live->trackers[v].estimator.outputs);
+    for (int i = 0; i < kNumTargetStates; ++i) {
+      EXPECT_DOUBLE_EQ(t.estimator.time_in_state[i], live->trackers[v].estimator.time_in_state[i]);
+    }
+    EXPECT_FALSE(r->targets.coverage[v].has_value());
+    EXPECT_FALSE(r->targets.no_bystander_switch[v].has_value());
+    EXPECT_FALSE(r->targets.reacquisition[v].has_value());
+  }
+  EXPECT_FALSE(r->targets.fusion_beats_sensors.has_value());
+  EXPECT_THAT(ScenarioJson(*r), HasSubstr("\"ground_truth\":false"));
+  EXPECT_THAT(MarkdownReport({*r}, "tether evaluate --recording no_truth.tlog"),
+              HasSubstr("none, so only the time in each state"));
   std::remove(path.c_str());
+}
 
+TEST(RunRecordingTest, UnreadableFilesAreErrors) {
   const std::string junk = ::testing::TempDir() + "/junk.tlog";
   std::ofstream(junk, std::ios::binary) << "not a recording at all";
   EXPECT_FALSE(RunRecording(junk, std::nullopt).ok());
