@@ -149,16 +149,23 @@ int RunEvaluateCommand(absl::Span<const std::string> args, std::ostream& out, st
   }
 
   std::vector<ScenarioResult> results;
-  for (const std::string& path : parsed->recordings) {
-    absl::StatusOr<ScenarioResult> result =
-        RunRecording(path, recording_config, trace.is_open() ? &trace : nullptr);
+  // Prints one result's line and keeps it; on failure, the exit status.
+  auto take = [&](const char* what, const std::string& name,
+                  absl::StatusOr<ScenarioResult> result) -> std::optional<int> {
     if (!result.ok()) {
-      err << "tether evaluate: recording " << path << ": " << result.status().message() << "\n";
+      err << "tether evaluate: " << what << " " << name << ": " << result.status().message()
+          << "\n";
       return absl::IsInvalidArgument(result.status()) ? 2 : 1;
     }
     out << ScenarioJson(*result) << "\n";
     out.flush();
     results.push_back(*std::move(result));
+    return std::nullopt;
+  };
+  for (const std::string& path : parsed->recordings) {
+    std::optional<int> failed = take(
+        "recording", path, RunRecording(path, recording_config, trace.is_open() ? &trace : nullptr));
+    if (failed) return *failed;
   }
   for (const std::string& scenario : parsed->scenarios) {
     EvaluationOptions options;
@@ -166,14 +173,8 @@ int RunEvaluateCommand(absl::Span<const std::string> args, std::ostream& out, st
     options.seed = parsed->seed;
     options.duration_s = parsed->duration_s;
     if (trace.is_open()) options.trace = &trace;
-    absl::StatusOr<ScenarioResult> result = RunScenario(base, options);
-    if (!result.ok()) {
-      err << "tether evaluate: scenario " << scenario << ": " << result.status().message() << "\n";
-      return absl::IsInvalidArgument(result.status()) ? 2 : 1;
-    }
-    out << ScenarioJson(*result) << "\n";
-    out.flush();
-    results.push_back(*std::move(result));
+    std::optional<int> failed = take("scenario", scenario, RunScenario(base, options));
+    if (failed) return *failed;
   }
 
   if (trace.is_open()) {
