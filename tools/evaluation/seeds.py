@@ -8,7 +8,8 @@ range-update tracker's total RMSE over all outputs and its 95 % ellipse
 coverage, then how many seeds have the coverage in [0.93, 0.97], how many
 have an RMSE above --flip_m (a track on the mirror side for seconds) and the
 identity switches onto a bystander summed over the seeds (CLEAR MOT count,
-decisions/0013; the nearest-label count after the slash).
+decisions/0013; the nearest-label count after the slash), and on how many
+seeds the paper's per-frame fusion fails to beat each sensor on both axes.
 
   tools/evaluation/seeds.py [--tether build/server/main/tether] [--seeds 12]
       [--scenario NAME ...] [--config FILE] [--json FILE]
@@ -34,7 +35,9 @@ def main() -> int:
         print("seeds.py: --seeds must be >= 1", file=sys.stderr)
         return 2
 
-    rows = {}  # scenario -> list of (seed, rmse, coverage, switches, nearest-label switches)
+    # scenario -> list of (seed, rmse, coverage, switches, nearest-label switches,
+    # per-frame fusion beats both sensors)
+    rows = {}
     for seed in range(1, args.seeds + 1):
         cmd = [args.tether, "evaluate", "--seed", str(seed)]
         for s in args.scenario:
@@ -54,7 +57,7 @@ def main() -> int:
             ident = tr["identity"]
             rows.setdefault(d["scenario"], []).append(
                 (seed, tr["all"]["total_m"], tr["nees"]["coverage95"], ident["switches"],
-                 ident["nearest_label_switches"]))
+                 ident["nearest_label_switches"], d["targets"]["fusion_beats_sensors"]))
 
     print(f"Range-update tracker, seeds 1-{args.seeds}: total RMSE over all outputs [m] / "
           "95 % coverage")
@@ -64,9 +67,11 @@ def main() -> int:
         flips = sum(1 for v in values if v[1] > args.flip_m)
         switches = sum(v[3] for v in values)
         nearest = sum(v[4] for v in values)
+        fusion_fails = sum(1 for v in values if v[5] is False)
         cells = " ".join(f"{v[1]:.3f}/{v[2]:.3f}" for v in values)
         print(f"{scenario:14s} {cells}  | in band {in_band}/{len(values)}, "
-              f"RMSE > {args.flip_m} m: {flips}, switches {switches}/{nearest}")
+              f"RMSE > {args.flip_m} m: {flips}, switches {switches}/{nearest}, "
+              f"fusion fails {fusion_fails}")
         summary[scenario] = {
             "seeds": [v[0] for v in values],
             "rmse_m": [v[1] for v in values],
@@ -75,6 +80,8 @@ def main() -> int:
             "nearest_label_switches": [v[4] for v in values],
             "coverage_in_band": in_band,
             "flips": flips,
+            "fusion_beats_sensors": [v[5] for v in values],
+            "fusion_fails": fusion_fails,
         }
     if args.json:
         with open(args.json, "w") as f:
