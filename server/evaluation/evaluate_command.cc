@@ -34,10 +34,10 @@ std::string EvaluateUsage() {
       "                       [--config FILE] [--markdown FILE] [--trace FILE]\n"
       "       tether evaluate --recording FILE ... [--config FILE] [--markdown FILE]\n"
       "                       [--trace FILE]\n"
-      "Runs simulator scenarios (or tetherd recordings with ground truth) as fast as\n"
-      "possible and prints one JSON object per scenario per line: sensor, per-frame\n"
-      "fusion and tracker accuracy against the ground truth, and the accuracy\n"
-      "targets (docs/accuracy.md).\n\n"
+      "Runs simulator scenarios (or tetherd recordings) as fast as possible and\n"
+      "prints one JSON object per scenario per line: sensor, per-frame fusion and\n"
+      "tracker accuracy against the ground truth (a recording without any: only the\n"
+      "time in each state), and the accuracy targets (docs/accuracy.md).\n\n"
       "  --scenario NAME  a scenario to run (repeatable; default: all of ",
       absl::StrJoin(KnownScenarios(), ", "),
       ")\n"

@@ -1,8 +1,8 @@
 #pragma once
 // Accuracy evaluation against the simulator's ground truth (docs/accuracy.md):
-// runs one seeded scenario, or a recording with ground truth, as fast as
-// possible (no threads, no wall clock) and measures, against the operator's true position in the robot frame R at each
-// estimate's measurement time,
+// runs one seeded scenario, or a tetherd recording, as fast as possible (no
+// threads, no wall clock) and measures, against the operator's true position
+// in the robot frame R at each estimate's measurement time,
 //   - each sensor alone: the closed-form two-anchor UWB fix (eq. 4-7, on the
 //     corrected ranges, with the mirror solution nearest the truth: an oracle
 //     front/back) and the camera person fix (eq. 11-23) of the detection
