@@ -1364,6 +1364,8 @@ null). "No switch" applies when its truth has bystanders. A simulator run record
 gives the scenario's counts and, within 2 mm, its errors
 (`RunRecordingTest`); `tetherd` sets the simulated operator 100 ms into the
 run, so its recordings' tracker figures differ a little from the scenario's.
+On a `tetherd` recording the range tracker's scored outputs are the poses
+`tetherd` published, to the trace's rounding (tests/integration/test_recording.py).
 
 **Configuration.** `DefaultConfig()` (or `--config FILE`) with the
 simulator's scenario, seed and duration set. Every UWB anchor without an

@@ -2,6 +2,7 @@
 replayed as fast as possible, gives the same outputs."""
 
 import collections
+import csv
 import json
 import subprocess
 
@@ -106,3 +107,36 @@ def test_tether_recording_dump_prints_json_lines(recordings, tether_cli):
     assert "header" in objects[0], objects[0]
     poses = sum("targetPose" in o or "target_pose" in o for o in objects)
     assert poses == kinds(records)["target_pose"]
+
+
+def test_evaluate_scores_what_tetherd_published(recordings, tether_cli, tmp_path):
+    """`tether evaluate --recording` runs tetherd's own estimators on the recorded inputs: the
+    range tracker's scored outputs are the poses tetherd published, scored against the
+    recorded ground truth."""
+    trace = tmp_path / "trace.csv"
+    r = subprocess.run([tether_cli, "evaluate", "--recording", recordings[0], "--trace",
+                        str(trace)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.splitlines()
+    assert len(lines) == 1, r.stdout
+    result = json.loads(lines[0])
+    assert result["recording"] == recordings[0]
+    assert result["ground_truth"] is True and result["seed"] == 5
+
+    records = list(read_recording(recordings[0]))
+    assert result["uwb_cycles"] == kinds(records)["uwb"]
+    start = ts_seconds(records[0].header.start_time)
+    published = [(ts_seconds(rec.time) - start, rec.target_pose) for rec in records
+                 if rec.HasField("target_pose") and rec.target_pose.HasField("position_m")]
+    with open(trace, newline="") as f:
+        rows = [row for row in csv.DictReader(f) if row["estimator"] == "tracker_ranges"]
+    assert len(rows) == len(published) > 150
+    for row, (t, pose) in zip(rows, published):
+        assert abs(float(row["t_s"]) - t) < 1e-5, (row, t)
+        x = float(row["truth_x_m"]) + float(row["error_x_m"])
+        y = float(row["truth_y_m"]) + float(row["error_y_m"])
+        assert abs(x - pose.position_m.x) < 1e-5 and abs(y - pose.position_m.y) < 1e-5, (row, pose)
+        assert abs(float(row["p_xx"]) - pose.position_covariance_m2.xx) < 1e-9, (row, pose)
+    tracker = result["tracker"]["ranges"]
+    assert tracker["all"]["n"] == len(rows)
+    assert tracker["all"]["total_m"] < 0.5
