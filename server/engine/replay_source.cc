@@ -41,12 +41,17 @@ class ReplaySource final : public SourceInterface {
 absl::StatusOr<std::unique_ptr<SourceInterface>> MakeReplaySource(const std::string& path) {
   auto records = recording::ReadAll(path);
   if (!records.ok()) return records.status();
+  return MakeReplaySource(*records, path);
+}
+
+absl::StatusOr<std::unique_ptr<SourceInterface>> MakeReplaySource(
+    const std::vector<v1::LogRecord>& records, const std::string& path) {
   std::vector<SourceEvent> events;
   std::string recorded_source = "unknown";
   std::optional<absl::Time> start;
   absl::Time last = absl::InfinitePast();
-  for (size_t i = 0; i < records->size(); ++i) {
-    const v1::LogRecord& r = (*records)[i];
+  for (size_t i = 0; i < records.size(); ++i) {
+    const v1::LogRecord& r = records[i];
     const absl::Time time = protoconv::FromProto(r.time());
     const absl::Time arrival =
         r.has_arrival_time() ? protoconv::FromProto(r.arrival_time()) : time;

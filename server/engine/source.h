@@ -15,6 +15,9 @@
 #include "server/measurements/measurements.h"
 
 namespace tether {
+namespace v1 {
+class LogRecord;  // proto/tether/v1/recording.proto
+}  // namespace v1
 
 // The followed operator changes ("" = none).
 struct TargetChange {
@@ -81,5 +84,8 @@ absl::StatusOr<std::unique_ptr<SourceInterface>> MakeLiveSource(config::TetherCo
 // A recording (server/recording) as a source: its inputs, target changes and
 // ground truth in file order.
 absl::StatusOr<std::unique_ptr<SourceInterface>> MakeReplaySource(const std::string& path);
+// The same over records already read (`path` names them in errors).
+absl::StatusOr<std::unique_ptr<SourceInterface>> MakeReplaySource(
+    const std::vector<v1::LogRecord>& records, const std::string& path);
 
 }  // namespace tether

@@ -896,7 +896,7 @@ absl::StatusOr<ScenarioResult> RunRecording(const std::string& path,
     return absl::InvalidArgumentError(absl::StrCat(
         "uwb.anchors: the evaluation needs at least two anchors, got ", config.uwb.anchors.size()));
   }
-  ASSIGN_OR_RETURN(std::unique_ptr<SourceInterface> source, MakeReplaySource(path));
+  ASSIGN_OR_RETURN(std::unique_ptr<SourceInterface> source, MakeReplaySource(records, path));
   std::vector<SourceEvent> events;
   source->Poll(absl::InfiniteFuture(), &events);
 
