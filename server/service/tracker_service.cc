@@ -170,6 +170,7 @@ class TracksStream final : public ConflatingWriter<v1::StreamTracksResponse> {
     snapshot_ = std::move(tracks);
     snapshot_time_ = time;
     snapshot_pending_ = true;
+    started_ = true;
     pending_.clear();
     order_.clear();
   }
@@ -196,6 +197,9 @@ class TracksStream final : public ConflatingWriter<v1::StreamTracksResponse> {
  private:
   const v1::StreamTracksResponse* NextLocked(absl::Time now) override
       ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
+    // The ticker may reach a stream registered a moment before its snapshot
+    // is set: nothing goes out before the snapshot.
+    if (!started_) return nullptr;
     if (overflowed_) {
       // Too far behind: start over from the current state.
       overflowed_ = false;
@@ -231,6 +235,7 @@ class TracksStream final : public ConflatingWriter<v1::StreamTracksResponse> {
   TrackerService* const service_;
   const absl::Duration min_period_;
   const absl::Duration heartbeat_;
+  bool started_ ABSL_GUARDED_BY(mu_) = false;  // SetSnapshot has run
   bool snapshot_pending_ ABSL_GUARDED_BY(mu_) = false;
   std::vector<TrackEstimate> snapshot_ ABSL_GUARDED_BY(mu_);
   absl::Time snapshot_time_ ABSL_GUARDED_BY(mu_);
