@@ -511,7 +511,9 @@ void ReadUwb(Context& ctx, const YAML::Node& node, const std::string& path,
                                        {{"drop", models::ObstructionPolicy::kDrop},
                                         {"inflate", models::ObstructionPolicy::kInflate}})},
                        {"inflate_factor", Number(ctx, &rule.inflate_factor, Range::AtLeast(1.0))},
-                       {"nlos_bias_m", Number(ctx, &rule.nlos_bias_m, Range::AtLeast(0.0))}});
+                       {"nlos_bias_m", Number(ctx, &rule.nlos_bias_m, Range::AtLeast(0.0))},
+                       {"nlos_bias_sigma_m",
+                        Number(ctx, &rule.nlos_bias_sigma_m, Range::Positive())}});
             }}});
 
   const std::string anchors_path = Join(path, "anchors");
@@ -868,6 +870,8 @@ void ReadRoot(Context& ctx, const YAML::Node& root, TetherConfig* out) {
                 Number(ctx, &t.imm_standing_position_psd, Range::Positive())},
                {"imm_standing_sojourn_s", Number(ctx, &t.imm_standing_sojourn_s, Range::Positive())},
                {"range_update_second_order", Boolean(ctx, &t.range_update_second_order)},
+               {"range_bias_states", Boolean(ctx, &t.range_bias_states)},
+               {"range_bias_psd", Number(ctx, &t.range_bias_psd, Range::NonNegative())},
                {"mirror_hypothesis", Boolean(ctx, &t.mirror_hypothesis)},
                {"mirror_split_probability", Number(ctx, &t.mirror_split_probability, Range::Open(0, 1))},
                {"mirror_drop_probability", Number(ctx, &t.mirror_drop_probability, Range::Open(0, 1))},

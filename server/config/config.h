@@ -190,6 +190,13 @@ struct TrackingConfig {
   // range's bend across the line of sight in the predicted measurement and its
   // covariance. false = the first-order EKF.
   bool range_update_second_order = true;
+  // Flagged (obstructed) ranges enter the range update with a bias state per
+  // anchor (cv_filter.h, decisions/0016): b ~ N(0, uwb.obstruction.
+  // nlos_bias_sigma_m^2) at the episode's start, a random walk of density
+  // range_bias_psd [m^2/s] while it lasts. false = flagged ranges are left
+  // out (under either obstruction policy).
+  bool range_bias_states = true;
+  double range_bias_psd = 0.002;
   // Two ranges cannot tell a point from its mirror across the anchors' line.
   // Outside the camera's view, when more than mirror_split_probability of the
   // track's position lies beyond that line, the track carries its mirror

@@ -135,6 +135,19 @@ TEST(ConfigTest, RangeUpdateOrderAndMirrorHypothesis) {
       << c.status();
 }
 
+TEST(ConfigTest, RangeBiasStates) {
+  EXPECT_TRUE(DefaultConfig().tracking.range_bias_states);
+  EXPECT_DOUBLE_EQ(DefaultConfig().tracking.range_bias_psd, 0.002);
+  EXPECT_DOUBLE_EQ(DefaultConfig().uwb.obstruction.nlos_bias_sigma_m, 0.15);
+  absl::StatusOr<TetherConfig> c = ParseConfig(
+      "tracking: {range_bias_states: false, range_bias_psd: 0}\n"
+      "uwb: {obstruction: {nlos_bias_sigma_m: 0.4}}\n");
+  ASSERT_TRUE(c.ok()) << c.status();
+  EXPECT_FALSE(c->tracking.range_bias_states);
+  EXPECT_EQ(c->tracking.range_bias_psd, 0.0);
+  EXPECT_DOUBLE_EQ(c->uwb.obstruction.nlos_bias_sigma_m, 0.4);
+}
+
 TEST(ConfigTest, Keepalive) {
   absl::StatusOr<TetherConfig> c = ParseConfig("service: {heartbeat_ms: 500}\n");
   ASSERT_TRUE(c.ok()) << c.status();
@@ -511,6 +524,10 @@ TEST(ConfigTest, RangeErrors) {
               ElementsAre(Problem(1, 37, "uwb.obstruction.inflate_factor", "must be >= 1")));
   EXPECT_THAT(Problems("uwb: {obstruction: {nlos_bias_m: -0.1}}\n"),
               ElementsAre(Problem(1, 34, "uwb.obstruction.nlos_bias_m", "must be >= 0")));
+  EXPECT_THAT(Problems("uwb: {obstruction: {nlos_bias_sigma_m: 0}}\n"),
+              ElementsAre(Problem(1, 40, "uwb.obstruction.nlos_bias_sigma_m", "must be > 0")));
+  EXPECT_THAT(Problems("tracking: {range_bias_psd: -1}\n"),
+              ElementsAre(Problem(1, 28, "tracking.range_bias_psd", "must be >= 0")));
   EXPECT_THAT(Problems("service: {heartbeat_ms: 0}\n"),
               ElementsAre(Problem(1, 25, "service.heartbeat_ms", "must be > 0")));
   EXPECT_THAT(Problems("service: {listen: localhost}\n"),

@@ -71,6 +71,10 @@ struct ObstructionRule {
   // the direct path weakened or lost an obstructed range is long, never short,
   // so the inflated sigma alone leaves it biased (decisions/0015).
   double nlos_bias_m = 0.3;
+  // The standard deviation of one obstruction episode's excess about
+  // nlos_bias_m [m]: the prior of the tracker's range bias state
+  // (decisions/0016).
+  double nlos_bias_sigma_m = 0.15;
 };
 
 // One anchor: its position in R, its nominal range sigma and offset model.

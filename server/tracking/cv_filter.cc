@@ -29,6 +29,7 @@ void CvFilter::Predict(double dt_s, double accel_psd) {
   x_ = F * x_;
   P_ = F * P_ * F.transpose() + Q;
   P_ = 0.5 * (P_ + P_.transpose());
+  PredictBiases(F, dt_s);
 }
 
 void CvFilter::PredictStanding(double dt_s, double position_psd) {
@@ -38,12 +39,95 @@ void CvFilter::PredictStanding(double dt_s, double position_psd) {
   P_.setZero();
   P_.topLeftCorner<2, 2>() = pp + position_psd * dt_s * Eigen::Matrix2d::Identity();
   P_ = 0.5 * (P_ + P_.transpose());
+  Matrix4 F = Matrix4::Zero();
+  F(0, 0) = F(1, 1) = 1.0;
+  PredictBiases(F, dt_s);
+}
+
+void CvFilter::PredictBiases(const Matrix4& F, double dt_s) {
+  if (active_biases_ == 0) return;
+  // The biases are not moved by F: their cross-covariance is F P_xb, and each
+  // active one walks.
+  Pxb_ = F * Pxb_;
+  for (int i = 0; i < kMaxRangeBiases; ++i) {
+    if (range_bias_active(i)) Pbb_(i, i) += bias_psd_ * dt_s;
+  }
+}
+
+void CvFilter::StartRangeBias(int anchor, double sigma_m, double bias_psd) {
+  if (anchor < 0 || anchor >= kMaxRangeBiases || range_bias_active(anchor)) return;
+  active_biases_ |= 1u << anchor;
+  bias_psd_ = bias_psd;
+  b_(anchor) = 0.0;
+  Pxb_.col(anchor).setZero();
+  Pbb_.row(anchor).setZero();
+  Pbb_.col(anchor).setZero();
+  Pbb_(anchor, anchor) = sigma_m * sigma_m;
+}
+
+void CvFilter::EndRangeBias(int anchor) {
+  if (!range_bias_active(anchor)) return;
+  active_biases_ &= ~(1u << anchor);
+  b_(anchor) = 0.0;
+  Pxb_.col(anchor).setZero();
+  Pbb_.row(anchor).setZero();
+  Pbb_.col(anchor).setZero();
+}
+
+Vector8 CvFilter::augmented_x() const {
+  Vector8 x;
+  x << x_, b_;
+  return x;
+}
+
+Matrix8 CvFilter::augmented_P() const {
+  Matrix8 P;
+  P << P_, Pxb_, Pxb_.transpose(), Pbb_;
+  return P;
+}
+
+void CvFilter::SetAugmented(const Vector8& x, const Matrix8& P) {
+  const Matrix8 Ps = 0.5 * (P + P.transpose());
+  x_ = x.head<4>();
+  P_ = Ps.topLeftCorner<4, 4>();
+  b_ = x.tail<4>();
+  Pxb_ = Ps.topRightCorner<4, 4>();
+  Pbb_ = Ps.bottomRightCorner<4, 4>();
+  // Inactive slots stay exactly zero.
+  for (int i = 0; i < kMaxRangeBiases; ++i) {
+    if (range_bias_active(i)) continue;
+    b_(i) = 0.0;
+    Pxb_.col(i).setZero();
+    Pbb_.row(i).setZero();
+    Pbb_.col(i).setZero();
+  }
+}
+
+CvFilter CvFilter::FromAugmented(const Vector8& x, const Matrix8& P, unsigned active_biases,
+                                 double bias_psd) {
+  CvFilter f;
+  f.active_biases_ = active_biases & ((1u << kMaxRangeBiases) - 1u);
+  f.bias_psd_ = bias_psd;
+  f.SetAugmented(x, P);
+  return f;
 }
 
 absl::StatusOr<UpdateResult> CvFilter::Update(const Eigen::VectorXd& innovation,
                                               const Eigen::MatrixXd& H, const Eigen::MatrixXd& R,
-                                              double gate) {
-  const Eigen::MatrixXd S = H * P_ * H.transpose() + R;
+                                              double gate, const Eigen::MatrixXd& Hb) {
+  // With a range bias active the update runs on the augmented state.
+  const bool augmented = active_biases_ != 0;
+  Eigen::MatrixXd Ha;
+  Matrix8 Pa;
+  if (augmented) {
+    Ha = Eigen::MatrixXd::Zero(H.rows(), 8);
+    Ha.leftCols(4) = H;
+    if (Hb.size() != 0) Ha.rightCols(kMaxRangeBiases) = Hb;
+    Pa = augmented_P();
+  }
+  const Eigen::MatrixXd S =
+      augmented ? Eigen::MatrixXd(Ha * Pa * Ha.transpose() + R)
+                : Eigen::MatrixXd(H * P_ * H.transpose() + R);
   Eigen::LLT<Eigen::MatrixXd> llt(S);
   if (llt.info() != Eigen::Success || !S.allFinite()) {
     return absl::InvalidArgumentError("innovation covariance is not positive definite");
@@ -57,12 +141,19 @@ absl::StatusOr<UpdateResult> CvFilter::Update(const Eigen::VectorXd& innovation,
   result.log_likelihood =
       -0.5 * (result.nis + log_det + static_cast<double>(result.dof) * kLog2Pi);
   if (!(result.nis <= gate)) return result;  // gated (also catches NaN)
-  // K = P H^T S^-1, from S K^T = H P (S symmetric).
-  const Eigen::MatrixXd K = llt.solve(H * P_).transpose();
-  x_ += K * innovation;
-  const Matrix4 I_KH = Matrix4::Identity() - K * H;
-  P_ = I_KH * P_ * I_KH.transpose() + K * R * K.transpose();
-  P_ = 0.5 * (P_ + P_.transpose());
+  if (augmented) {
+    const Eigen::MatrixXd K = llt.solve(Ha * Pa).transpose();
+    const Vector8 xa = augmented_x() + K * innovation;
+    const Matrix8 I_KH = Matrix8::Identity() - K * Ha;
+    SetAugmented(xa, I_KH * Pa * I_KH.transpose() + K * R * K.transpose());
+  } else {
+    // K = P H^T S^-1, from S K^T = H P (S symmetric).
+    const Eigen::MatrixXd K = llt.solve(H * P_).transpose();
+    x_ += K * innovation;
+    const Matrix4 I_KH = Matrix4::Identity() - K * H;
+    P_ = I_KH * P_ * I_KH.transpose() + K * R * K.transpose();
+    P_ = 0.5 * (P_ + P_.transpose());
+  }
   result.applied = true;
   return result;
 }
@@ -92,27 +183,31 @@ absl::StatusOr<double> CvFilter::PositionNis(const Eigen::Vector2d& z,
   return nu.dot(llt.solve(nu));
 }
 
-namespace {
-
-// Range innovation, Jacobian and (second order) the innovation covariance's
+// Range innovation, Jacobians and (second order) the innovation covariance's
 // extra term at the current state.
-absl::Status RangeModel(const Vector4& x, const Matrix4& P,
-                        const std::vector<Eigen::Vector2d>& anchors,
-                        const Eigen::VectorXd& ranges, RangeOrder order,
-                        Eigen::VectorXd* innovation, Eigen::MatrixXd* H,
-                        Eigen::MatrixXd* R_extra) {
+absl::Status CvFilter::RangeModel(const std::vector<Eigen::Vector2d>& anchors,
+                                  const Eigen::VectorXd& ranges, RangeOrder order,
+                                  const std::vector<int>& anchor_ids,
+                                  Eigen::VectorXd* innovation, Eigen::MatrixXd* H,
+                                  Eigen::MatrixXd* Hb, Eigen::MatrixXd* R_extra) const {
   const int n = static_cast<int>(anchors.size());
   if (n == 0 || ranges.size() != n) {
     return absl::InvalidArgumentError(
         absl::StrCat("ranges: ", ranges.size(), " ranges for ", n, " anchors"));
   }
+  if (!anchor_ids.empty() && static_cast<int>(anchor_ids.size()) != n) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("ranges: ", anchor_ids.size(), " anchor ids for ", n, " ranges"));
+  }
   innovation->resize(n);
   *H = Eigen::MatrixXd::Zero(n, 4);
+  *Hb = Eigen::MatrixXd();
+  if (active_biases_ != 0) *Hb = Eigen::MatrixXd::Zero(n, kMaxRangeBiases);
   *R_extra = Eigen::MatrixXd::Zero(n, n);
-  const Eigen::Matrix2d Ppp = P.topLeftCorner<2, 2>();
+  const Eigen::Matrix2d Ppp = P_.topLeftCorner<2, 2>();
   std::vector<Eigen::Matrix2d> GP(n);  // G_i P_pp
   for (int i = 0; i < n; ++i) {
-    const Eigen::Vector2d d = x.head<2>() - anchors[i];
+    const Eigen::Vector2d d = x_.head<2>() - anchors[i];
     const double r = d.norm();
     if (!(r > 1e-6)) return absl::InvalidArgumentError("prediction sits on an anchor");
     const Eigen::Vector2d u = d / r;
@@ -120,6 +215,10 @@ absl::Status RangeModel(const Vector4& x, const Matrix4& P,
     if (order == RangeOrder::kSecond) {
       GP[i] = (Eigen::Matrix2d::Identity() - u * u.transpose()) * Ppp / r;
       predicted += 0.5 * GP[i].trace();
+    }
+    if (!anchor_ids.empty() && range_bias_active(anchor_ids[i])) {
+      predicted += b_(anchor_ids[i]);
+      (*Hb)(i, anchor_ids[i]) = 1.0;
     }
     (*innovation)(i) = ranges(i) - predicted;
     H->block<1, 2>(i, 0) = u.transpose();
@@ -132,21 +231,20 @@ absl::Status RangeModel(const Vector4& x, const Matrix4& P,
   return absl::OkStatus();
 }
 
-}  // namespace
-
 absl::StatusOr<UpdateResult> CvFilter::UpdateRanges(const std::vector<Eigen::Vector2d>& anchors_O,
                                                     const Eigen::VectorXd& ranges,
                                                     const Eigen::MatrixXd& R, double gate,
-                                                    RangeOrder order) {
+                                                    RangeOrder order,
+                                                    const std::vector<int>& anchor_ids) {
   if (R.rows() != ranges.size() || R.cols() != ranges.size()) {
     return absl::InvalidArgumentError(absl::StrCat("ranges: covariance is ", R.rows(), "x",
                                                    R.cols(), " for ", ranges.size(), " ranges"));
   }
   Eigen::VectorXd nu;
-  Eigen::MatrixXd H, R_extra;
-  absl::Status s = RangeModel(x_, P_, anchors_O, ranges, order, &nu, &H, &R_extra);
+  Eigen::MatrixXd H, Hb, R_extra;
+  absl::Status s = RangeModel(anchors_O, ranges, order, anchor_ids, &nu, &H, &Hb, &R_extra);
   if (!s.ok()) return s;
-  return Update(nu, H, R + R_extra, gate);
+  return Update(nu, H, R + R_extra, gate, Hb);
 }
 
 absl::StatusOr<UpdateResult> CvFilter::UpdateMeanRange(
@@ -171,16 +269,21 @@ absl::StatusOr<UpdateResult> CvFilter::UpdateMeanRange(
 
 absl::StatusOr<double> CvFilter::RangesNis(const std::vector<Eigen::Vector2d>& anchors_O,
                                            const Eigen::VectorXd& ranges,
-                                           const Eigen::MatrixXd& R, RangeOrder order) const {
+                                           const Eigen::MatrixXd& R, RangeOrder order,
+                                           const std::vector<int>& anchor_ids) const {
   if (R.rows() != ranges.size() || R.cols() != ranges.size()) {
     return absl::InvalidArgumentError(absl::StrCat("ranges: covariance is ", R.rows(), "x",
                                                    R.cols(), " for ", ranges.size(), " ranges"));
   }
   Eigen::VectorXd nu;
-  Eigen::MatrixXd H, R_extra;
-  absl::Status s = RangeModel(x_, P_, anchors_O, ranges, order, &nu, &H, &R_extra);
+  Eigen::MatrixXd H, Hb, R_extra;
+  absl::Status s = RangeModel(anchors_O, ranges, order, anchor_ids, &nu, &H, &Hb, &R_extra);
   if (!s.ok()) return s;
-  const Eigen::MatrixXd S = H * P_ * H.transpose() + R + R_extra;
+  Eigen::MatrixXd S = H * P_ * H.transpose() + R + R_extra;
+  if (Hb.size() != 0) {
+    S += H * Pxb_ * Hb.transpose() + Hb * Pxb_.transpose() * H.transpose() +
+         Hb * Pbb_ * Hb.transpose();
+  }
   Eigen::LLT<Eigen::MatrixXd> llt(S);
   if (llt.info() != Eigen::Success) {
     return absl::InvalidArgumentError("innovation covariance is not positive definite");

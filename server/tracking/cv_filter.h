@@ -18,9 +18,22 @@
 //     tr(G_i P_pp G_j P_pp) / 2. It matters where the position is uncertain
 //     across the ray (UWB alone): there a first-order update reads the bend as
 //     a radial error and grows too confident.
+//   - range biases (decisions/0016): while anchor i's ranges are flagged as
+//     obstructed, its range carries an unknown additive bias b_i (the
+//     episode's NLOS excess beyond the mean CorrectRange removed), estimated
+//     with the motion: the state grows to [p, v, b] with b_i ~ N(0, sigma^2)
+//     uncorrelated at the episode's start, a random walk of density
+//     bias_psd [m^2/s] after, h_i(x) = |p - a_i| + b_i. A range flagged for
+//     seconds is one bias draw plus noise, not independent errors: as a
+//     state the bias is paid for once, and it is learnt from the position the
+//     filter had when the episode began. The episode's end marginalises b_i
+//     out (its row and column are dropped). Without an active bias the
+//     filter is the 4-state one, operation for operation.
 // Every update is in Joseph form, P = (I - K H) P (I - K H)^T + K R K^T, and
 // symmetrised, so P stays symmetric positive semi-definite.
 // Value type: thread-compatible.
+
+#include <vector>
 
 #include "Eigen/Core"
 #include "absl/status/statusor.h"
@@ -29,6 +42,10 @@ namespace tether::tracking {
 
 using Vector4 = Eigen::Matrix<double, 4, 1>;
 using Matrix4 = Eigen::Matrix<double, 4, 4>;
+// The state with the range biases: [p_x, p_y, v_x, v_y, b_0 .. b_3].
+using Vector8 = Eigen::Matrix<double, 8, 1>;
+using Matrix8 = Eigen::Matrix<double, 8, 8>;
+inline constexpr int kMaxRangeBiases = 4;
 
 enum class RangeOrder { kFirst, kSecond };
 
@@ -47,6 +64,18 @@ class CvFilter {
   CvFilter(const Eigen::Vector2d& p, const Eigen::Matrix2d& cov_p, double velocity_sigma_mps);
   // A filter with this state and covariance (P symmetric PSD).
   static CvFilter FromState(const Vector4& x, const Matrix4& P);
+  // The same with range biases: the slots set in `active_biases` (bit i for
+  // anchor i) are taken from x and P, the others zeroed.
+  static CvFilter FromAugmented(const Vector8& x, const Matrix8& P, unsigned active_biases,
+                                double bias_psd);
+
+  // Starts a range bias for anchor `anchor` (0 .. kMaxRangeBiases - 1):
+  // b = 0 with standard deviation sigma_m, uncorrelated with the rest, then
+  // a random walk of density bias_psd [m^2/s] (shared by all biases). An
+  // active bias is left as it is.
+  void StartRangeBias(int anchor, double sigma_m, double bias_psd);
+  // Ends it: b_anchor is marginalised out.
+  void EndRangeBias(int anchor);
 
   // Propagates by dt >= 0 seconds.
   void Predict(double dt_s, double accel_psd);
@@ -64,10 +93,13 @@ class CvFilter {
   // EKF range update on N ranges (N = ranges.size(), 1..4): anchors in O,
   // ranges and their covariance R (N x N, to include the correlated anchor
   // spacing uncertainty). Error when the prediction sits on an anchor.
+  // `anchor_ids` (empty, or one per range) names each range's anchor: the
+  // range of an anchor with an active bias is modelled as |p - a| + b.
   absl::StatusOr<UpdateResult> UpdateRanges(const std::vector<Eigen::Vector2d>& anchors_O,
                                             const Eigen::VectorXd& ranges,
                                             const Eigen::MatrixXd& R, double gate,
-                                            RangeOrder order = RangeOrder::kFirst);
+                                            RangeOrder order = RangeOrder::kFirst,
+                                            const std::vector<int>& anchor_ids = {});
 
   // EKF update on the mean of ranges to several anchors, (1/N) sum |p - a_i|,
   // with variance `variance`: the range information without the bearing
@@ -80,7 +112,19 @@ class CvFilter {
   absl::StatusOr<double> PositionNis(const Eigen::Vector2d& z, const Eigen::Matrix2d& R) const;
   absl::StatusOr<double> RangesNis(const std::vector<Eigen::Vector2d>& anchors_O,
                                    const Eigen::VectorXd& ranges, const Eigen::MatrixXd& R,
-                                   RangeOrder order = RangeOrder::kFirst) const;
+                                   RangeOrder order = RangeOrder::kFirst,
+                                   const std::vector<int>& anchor_ids = {}) const;
+
+  // Bit i set: anchor i's range bias is active.
+  unsigned active_biases() const { return active_biases_; }
+  bool range_bias_active(int anchor) const {
+    return anchor >= 0 && anchor < kMaxRangeBiases && (active_biases_ >> anchor) & 1u;
+  }
+  double range_bias(int anchor) const { return b_(anchor); }
+  double range_bias_variance(int anchor) const { return Pbb_(anchor, anchor); }
+  double bias_psd() const { return bias_psd_; }
+  Vector8 augmented_x() const;
+  Matrix8 augmented_P() const;
 
   const Vector4& x() const { return x_; }
   const Matrix4& P() const { return P_; }
@@ -90,12 +134,30 @@ class CvFilter {
   Eigen::Matrix2d velocity_cov() const { return P_.bottomRightCorner<2, 2>(); }
 
  private:
-  // Generic Joseph-form update with measurement Jacobian H (m x 4).
+  // Generic Joseph-form update with measurement Jacobian H (m x 4) on the
+  // motion state and Hb (m x kMaxRangeBiases, or empty: zero) on the biases.
   absl::StatusOr<UpdateResult> Update(const Eigen::VectorXd& innovation, const Eigen::MatrixXd& H,
-                                      const Eigen::MatrixXd& R, double gate);
+                                      const Eigen::MatrixXd& R, double gate,
+                                      const Eigen::MatrixXd& Hb = Eigen::MatrixXd());
+  // The range model at this state: innovation, Jacobians, extra covariance.
+  absl::Status RangeModel(const std::vector<Eigen::Vector2d>& anchors,
+                          const Eigen::VectorXd& ranges, RangeOrder order,
+                          const std::vector<int>& anchor_ids, Eigen::VectorXd* innovation,
+                          Eigen::MatrixXd* H, Eigen::MatrixXd* Hb,
+                          Eigen::MatrixXd* R_extra) const;
+  void SetAugmented(const Vector8& x, const Matrix8& P);
+  // The biases' part of a prediction whose motion transition was F.
+  void PredictBiases(const Matrix4& F, double dt_s);
 
   Vector4 x_ = Vector4::Zero();
   Matrix4 P_ = Matrix4::Identity();
+  // Range biases (zero while inactive): mean, cross-covariance with the
+  // motion state, covariance.
+  unsigned active_biases_ = 0;
+  double bias_psd_ = 0.0;
+  Vector4 b_ = Vector4::Zero();
+  Matrix4 Pxb_ = Matrix4::Zero();
+  Matrix4 Pbb_ = Matrix4::Zero();
 };
 
 }  // namespace tether::tracking

@@ -166,6 +166,133 @@ TEST(CvFilterTest, RangeUpdateConvergesAndStaysConsistent) {
   EXPECT_LT(nees, 4.8) << "the filter is over-confident";
 }
 
+// Starting a range bias and ending it again, with predictions in between,
+// leaves the motion state exactly as the 4-state filter has it; while the
+// bias is uncorrelated, a position update does not touch it.
+TEST(CvFilterTest, ARangeBiasWithoutRangesLeavesTheMotionStateAlone) {
+  CvFilter plain({3.0, 1.0}, Eigen::Matrix2d::Identity() * 0.02, 0.8);
+  CvFilter biased = plain;
+  biased.StartRangeBias(1, 0.2, 0.01);
+  EXPECT_EQ(biased.active_biases(), 2u);
+  EXPECT_NEAR(biased.range_bias_variance(1), 0.04, 1e-15);
+  for (int k = 0; k < 10; ++k) {
+    plain.Predict(0.05, 0.3);
+    biased.Predict(0.05, 0.3);
+  }
+  EXPECT_EQ(plain.x(), biased.x());
+  EXPECT_EQ(plain.P(), biased.P());
+  EXPECT_NEAR(biased.range_bias_variance(1), 0.04 + 0.01 * 0.5, 1e-15);
+  const Eigen::Matrix2d R = Eigen::Matrix2d::Identity() * 0.01;
+  ASSERT_TRUE(plain.UpdatePosition({3.1, 1.0}, R, 1e9).ok());
+  ASSERT_TRUE(biased.UpdatePosition({3.1, 1.0}, R, 1e9).ok());
+  EXPECT_LT((plain.x() - biased.x()).cwiseAbs().maxCoeff(), 1e-12);
+  EXPECT_LT((plain.P() - biased.P()).cwiseAbs().maxCoeff(), 1e-12);
+  EXPECT_EQ(biased.range_bias(1), 0.0);
+  biased.EndRangeBias(1);
+  EXPECT_EQ(biased.active_biases(), 0u);
+  EXPECT_TRUE(biased.augmented_P().rightCols<4>().isZero());
+}
+
+// With the position known, a biased range teaches the bias, not the
+// position: the range's innovation goes where the variance is.
+TEST(CvFilterTest, ABiasedRangeMovesTheBiasWhereThePositionIsKnown) {
+  CvFilter f({4.0, 0.0}, Eigen::Matrix2d::Identity() * 1e-4, 0.01);
+  f.StartRangeBias(0, 0.3, 0.0);
+  const std::vector<Eigen::Vector2d> anchors = {{0.0, -0.3}};
+  Eigen::VectorXd z(1);
+  z(0) = (Eigen::Vector2d(4.0, 0.0) - anchors[0]).norm() + 0.25;
+  const Eigen::MatrixXd R = Eigen::MatrixXd::Identity(1, 1) * 0.01 * 0.01;
+  auto r = f.UpdateRanges(anchors, z, R, 1e9, RangeOrder::kFirst, {0});
+  ASSERT_TRUE(r.ok()) << r.status();
+  // Scalar Bayes: the bias takes var_b / (var_b + var_r + u^T P_pp u) of it.
+  const double share = 0.09 / (0.09 + 1e-4 + 1e-4);
+  EXPECT_NEAR(f.range_bias(0), 0.25 * share, 1e-9);
+  EXPECT_LT((f.position() - Eigen::Vector2d(4.0, 0.0)).norm(), 1e-3);
+  // NIS against the innovation covariance with the bias's variance in it.
+  EXPECT_NEAR(r->nis, 0.25 * 0.25 / (0.09 + 1e-4 + 1e-4), 1e-9);
+}
+
+// Monte Carlo over obstruction episodes: a walker seen by the camera for 1 s,
+// then 3 s of ranges that each carry one constant bias draw. With the bias
+// as a state the augmented NEES (4 motion + 2 bias dof) averages 6; the same
+// ranges taken as independent, with the bias's variance added to each, make
+// the filter over-confident.
+TEST(CvFilterTest, RangeBiasStatesAreConsistentWhereIndependentRangesAreNot) {
+  std::mt19937_64 rng(11);
+  std::normal_distribution<double> n01;
+  const std::vector<Eigen::Vector2d> anchors = {{0, -0.3}, {0, 0.3}};
+  const double q = 0.05, dt = 0.02, sigma = 0.15, sigma_b = 0.15;
+  double nees_state = 0, nees_independent = 0;
+  int count = 0;
+  for (int run = 0; run < 200; ++run) {
+    Vector4 truth;
+    truth << 3.5, 0.4, 0.2, -0.3;
+    // The prior's mean drawn about the truth with the prior's covariance.
+    const Vector4 prior_sigma(0.05, 0.05, 0.5, 0.5);
+    Vector4 x0 = truth;
+    for (int i = 0; i < 4; ++i) x0(i) += prior_sigma(i) * n01(rng);
+    CvFilter with_state =
+        CvFilter::FromState(x0, Matrix4(prior_sigma.array().square().matrix().asDiagonal()));
+    CvFilter independent = with_state;
+    const Eigen::Vector2d bias(sigma_b * n01(rng), sigma_b * n01(rng));
+    for (int k = 1; k <= 200; ++k) {
+      const double a_sigma = std::sqrt(q / dt);
+      const Eigen::Vector2d a(a_sigma * n01(rng), a_sigma * n01(rng));
+      truth.head<2>() += truth.tail<2>() * dt + 0.5 * a * dt * dt;
+      truth.tail<2>() += a * dt;
+      with_state.Predict(dt, q);
+      independent.Predict(dt, q);
+      if (k <= 50) {
+        if (k % 3 == 0) {
+          const Eigen::Matrix2d R = Eigen::Vector2d(0.1 * 0.1, 0.02 * 0.02).asDiagonal();
+          const Eigen::Vector2d zc(truth(0) + 0.1 * n01(rng), truth(1) + 0.02 * n01(rng));
+          ASSERT_TRUE(with_state.UpdatePosition(zc, R, 1e9).ok());
+          ASSERT_TRUE(independent.UpdatePosition(zc, R, 1e9).ok());
+        }
+        continue;
+      }
+      if (k == 51) {
+        with_state.StartRangeBias(0, sigma_b, 0.0);
+        with_state.StartRangeBias(1, sigma_b, 0.0);
+      }
+      Eigen::VectorXd z(2);
+      for (int i = 0; i < 2; ++i) {
+        z(i) = (truth.head<2>() - anchors[i]).norm() + bias(i) + sigma * n01(rng);
+      }
+      const Eigen::MatrixXd R = Eigen::MatrixXd::Identity(2, 2) * sigma * sigma;
+      ASSERT_TRUE(with_state.UpdateRanges(anchors, z, R, 1e9, RangeOrder::kSecond, {0, 1}).ok());
+      ASSERT_TRUE(independent
+                      .UpdateRanges(anchors, z,
+                                    R + Eigen::MatrixXd::Identity(2, 2) * sigma_b * sigma_b, 1e9,
+                                    RangeOrder::kSecond)
+                      .ok());
+      const Matrix8 P = with_state.augmented_P();
+      Eigen::SelfAdjointEigenSolver<Matrix8> es(P);
+      ASSERT_GE(es.eigenvalues().minCoeff(), -1e-12);
+      ASSERT_LT((P - P.transpose()).cwiseAbs().maxCoeff(), 1e-12);
+      if (k > 100) {
+        Eigen::Matrix<double, 6, 1> e;
+        e << truth - with_state.x(), bias(0) - with_state.range_bias(0),
+            bias(1) - with_state.range_bias(1);
+        Eigen::Matrix<double, 6, 6> P6;
+        P6 << P.topLeftCorner<4, 4>(), P.block<4, 2>(0, 4), P.block<2, 4>(4, 0),
+            P.block<2, 2>(4, 4);
+        nees_state += e.dot(P6.ldlt().solve(e)) / 6.0;
+        const Vector4 ei = truth - independent.x();
+        nees_independent += ei.dot(independent.P().ldlt().solve(ei)) / 4.0;
+        ++count;
+      }
+    }
+  }
+  nees_state /= count;
+  nees_independent /= count;
+  // 20000 correlated samples, NEES per dof: 1 when honest (1.08-1.15 over
+  // four seeds: the ranges' curvature beyond second order).
+  EXPECT_GT(nees_state, 0.8) << "the bias state is too pessimistic";
+  EXPECT_LT(nees_state, 1.3) << "the bias state is over-confident";
+  EXPECT_GT(nees_independent, 2.0) << "independent ranges were expected to be over-confident";
+}
+
 }  // namespace
 
 // The range update to second order: with the position uncertain across the

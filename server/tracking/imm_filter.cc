@@ -52,9 +52,24 @@ void ImmFilter::Predict(double dt_s, bool quiet_observable) {
     }
     std::vector<CvFilter> mixed;
     mixed.reserve(n);
+    // All modes share the active range biases (Start/EndRangeBias).
+    const unsigned biases = filters_[0].active_biases();
     for (size_t j = 0; j < n; ++j) {
       if (!(c[j] > 0.0)) {  // nothing flows into mode j: it keeps its state
         mixed.push_back(filters_[j]);
+        continue;
+      }
+      if (biases != 0) {
+        Vector8 x0 = Vector8::Zero();
+        for (size_t i = 0; i < n; ++i) {
+          x0 += pi[i][j] * mu_[i] / c[j] * filters_[i].augmented_x();
+        }
+        Matrix8 P0 = Matrix8::Zero();
+        for (size_t i = 0; i < n; ++i) {
+          const Vector8 d = filters_[i].augmented_x() - x0;
+          P0 += pi[i][j] * mu_[i] / c[j] * (filters_[i].augmented_P() + d * d.transpose());
+        }
+        mixed.push_back(CvFilter::FromAugmented(x0, P0, biases, filters_[0].bias_psd()));
         continue;
       }
       Vector4 x0 = Vector4::Zero();
@@ -151,15 +166,16 @@ absl::StatusOr<UpdateResult> ImmFilter::UpdateRanges(const std::vector<Eigen::Ve
                                                      const Eigen::VectorXd& ranges,
                                                      const Eigen::MatrixXd& R, double gate,
                                                      bool reweigh, RangeOrder order,
-                                                     bool quiet_observable) {
-  auto nis = RangesNis(anchors_O, ranges, R, order);
+                                                     bool quiet_observable,
+                                                     const std::vector<int>& anchor_ids) {
+  auto nis = RangesNis(anchors_O, ranges, R, order, anchor_ids);
   if (!nis.ok()) return nis.status();
   const int dof = static_cast<int>(ranges.size());
   if (!(*nis <= gate)) return UpdateResult{*nis, dof, 0.0, false};
   auto r = UpdateModes(
       [&](CvFilter& f) {
         return f.UpdateRanges(anchors_O, ranges, R, std::numeric_limits<double>::infinity(),
-                              order);
+                              order, anchor_ids);
       },
       reweigh, quiet_observable);
   if (r.ok()) {
@@ -187,20 +203,49 @@ absl::StatusOr<double> ImmFilter::BestModePositionNis(const Eigen::Vector2d& z,
 
 absl::StatusOr<double> ImmFilter::RangesNis(const std::vector<Eigen::Vector2d>& anchors_O,
                                             const Eigen::VectorXd& ranges,
-                                            const Eigen::MatrixXd& R, RangeOrder order) const {
+                                            const Eigen::MatrixXd& R, RangeOrder order,
+                                            const std::vector<int>& anchor_ids) const {
+  const unsigned biases = filters_.empty() ? 0u : filters_[0].active_biases();
+  if (biases != 0) {
+    return CvFilter::FromAugmented(augmented_x_, augmented_P_, biases, filters_[0].bias_psd())
+        .RangesNis(anchors_O, ranges, R, order, anchor_ids);
+  }
   return CvFilter::FromState(x_, P_).RangesNis(anchors_O, ranges, R, order);
+}
+
+void ImmFilter::StartRangeBias(int anchor, double sigma_m, double bias_psd) {
+  for (CvFilter& f : filters_) f.StartRangeBias(anchor, sigma_m, bias_psd);
+  Combine();
+}
+
+void ImmFilter::EndRangeBias(int anchor) {
+  for (CvFilter& f : filters_) f.EndRangeBias(anchor);
+  Combine();
+}
+
+unsigned ImmFilter::active_biases() const {
+  return filters_.empty() ? 0u : filters_[0].active_biases();
 }
 
 ImmFilter ImmFilter::Reflected(const Eigen::Vector2d& point, const Eigen::Vector2d& normal) const {
   const Eigen::Vector2d n = normal.normalized();
   const Eigen::Matrix2d M = Eigen::Matrix2d::Identity() - 2.0 * n * n.transpose();
-  Matrix4 T = Matrix4::Identity();
+  // Positions reflected; velocities and range biases kept (a range is the
+  // same from both mirror images).
+  Matrix8 T = Matrix8::Identity();
   T.topLeftCorner<2, 2>() = M;
-  Vector4 offset = Vector4::Zero();
+  Vector8 offset = Vector8::Zero();
   offset.head<2>() = 2.0 * n * n.dot(point);  // p' = M p + 2 n n^T point
   ImmFilter out = *this;
   for (CvFilter& f : out.filters_) {
-    f = CvFilter::FromState(T * f.x() + offset, T * f.P() * T.transpose());
+    if (f.active_biases() != 0) {
+      f = CvFilter::FromAugmented(T * f.augmented_x() + offset,
+                                  T * f.augmented_P() * T.transpose(), f.active_biases(),
+                                  f.bias_psd());
+    } else {
+      const Matrix4 T4 = T.topLeftCorner<4, 4>();
+      f = CvFilter::FromState(T4 * f.x() + offset.head<4>(), T4 * f.P() * T4.transpose());
+    }
   }
   out.Combine();
   return out;
@@ -215,6 +260,15 @@ void ImmFilter::Combine() {
     P_ += mu_[j] * (filters_[j].P() + d * d.transpose());
   }
   P_ = 0.5 * (P_ + P_.transpose());
+  if (active_biases() == 0) return;
+  augmented_x_.setZero();
+  for (size_t j = 0; j < filters_.size(); ++j) augmented_x_ += mu_[j] * filters_[j].augmented_x();
+  augmented_P_.setZero();
+  for (size_t j = 0; j < filters_.size(); ++j) {
+    const Vector8 d = filters_[j].augmented_x() - augmented_x_;
+    augmented_P_ += mu_[j] * (filters_[j].augmented_P() + d * d.transpose());
+  }
+  augmented_P_ = 0.5 * (augmented_P_ + augmented_P_.transpose());
 }
 
 }  // namespace tether::tracking

@@ -62,7 +62,8 @@ class ImmFilter {
                                             const Eigen::MatrixXd& R, double gate,
                                             bool reweigh = true,
                                             RangeOrder order = RangeOrder::kFirst,
-                                            bool quiet_observable = true);
+                                            bool quiet_observable = true,
+                                            const std::vector<int>& anchor_ids = {});
   absl::StatusOr<double> PositionNis(const Eigen::Vector2d& z, const Eigen::Matrix2d& R) const;
   // The fix's NIS under the mode that explains it best (or the mix, if that
   // is lower), for the camera's association: a person who starts to walk
@@ -73,7 +74,17 @@ class ImmFilter {
                                              const Eigen::Matrix2d& R) const;
   absl::StatusOr<double> RangesNis(const std::vector<Eigen::Vector2d>& anchors_O,
                                    const Eigen::VectorXd& ranges, const Eigen::MatrixXd& R,
-                                   RangeOrder order = RangeOrder::kFirst) const;
+                                   RangeOrder order = RangeOrder::kFirst,
+                                   const std::vector<int>& anchor_ids = {}) const;
+
+  // Range biases (cv_filter.h), started and ended in every mode at once.
+  void StartRangeBias(int anchor, double sigma_m, double bias_psd);
+  void EndRangeBias(int anchor);
+  unsigned active_biases() const;
+  bool range_bias_active(int anchor) const { return (active_biases() >> anchor) & 1u; }
+  // The mix's bias estimate and variance for anchor `anchor` (active).
+  double range_bias(int anchor) const { return augmented_x_(4 + anchor); }
+  double range_bias_variance(int anchor) const { return augmented_P_(4 + anchor, 4 + anchor); }
 
   // The same filter with every mode's position reflected across the line
   // through `point` with unit normal `normal`, velocities kept: the
@@ -101,6 +112,9 @@ class ImmFilter {
   std::vector<double> mu_;
   Vector4 x_ = Vector4::Zero();
   Matrix4 P_ = Matrix4::Identity();
+  // The mix with its range biases, while any is active.
+  Vector8 augmented_x_ = Vector8::Zero();
+  Matrix8 augmented_P_ = Matrix8::Zero();
 };
 
 }  // namespace tether::tracking

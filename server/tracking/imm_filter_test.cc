@@ -341,6 +341,49 @@ TEST(ImmFilterTest, ReflectedAcrossTheAnchorsLineIsTheMirrorImage) {
   EXPECT_NEAR(*m.RangesNis(anchors, z, R), *imm.RangesNis(anchors, z, R), 1e-9);
 }
 
+// A range bias lives in every mode: it survives the mixing, is learnt from
+// the ranges, keeps its value in the mirror image (a range is the same from
+// both sides) and goes from all modes at once.
+TEST(ImmFilterTest, RangeBiasesAreSharedByTheModesAndSurviveMixing) {
+  ImmFilter imm(ThreeModes(), {3.0, 0.5}, Eigen::Matrix2d::Identity() * 1e-4, 0.05);
+  const std::vector<Eigen::Vector2d> anchors = {{0.0, -0.3}, {0.0, 0.3}};
+  const Eigen::MatrixXd R = Eigen::Matrix2d::Identity() * 0.05 * 0.05;
+  imm.StartRangeBias(1, 0.2, 0.0);
+  EXPECT_EQ(imm.active_biases(), 2u);
+  EXPECT_NEAR(imm.range_bias_variance(1), 0.04, 1e-15);
+  // Standing still at (3.0, 0.5), anchor 1's range long by 0.18 m; a camera
+  // fix now and then holds the position.
+  Eigen::VectorXd z(2);
+  const Eigen::Vector2d p(3.0, 0.5);
+  for (int k = 0; k < 100; ++k) {
+    imm.Predict(0.02);
+    for (int i = 0; i < 2; ++i) z(i) = (p - anchors[i]).norm() + (i == 1 ? 0.18 : 0.0);
+    auto r = imm.UpdateRanges(anchors, z, R, 1e9, true, RangeOrder::kSecond, true, {0, 1});
+    ASSERT_TRUE(r.ok()) << r.status();
+    if (k % 5 == 0) {
+      ASSERT_TRUE(imm.UpdatePosition(p, Eigen::Matrix2d::Identity() * 1e-4, 1e9).ok());
+    }
+    ExpectSymmetricPsd(imm.P());
+  }
+  EXPECT_NEAR(imm.range_bias(1), 0.18, 0.02);
+  EXPECT_LT(std::sqrt(imm.range_bias_variance(1)), 0.05);
+  EXPECT_LT((imm.position() - p).norm(), 0.02);
+  // The mix's NIS counts the bias: the same ranges without it would not fit.
+  const double with_bias = *imm.RangesNis(anchors, z, R, RangeOrder::kSecond, {0, 1});
+  const double without = *imm.RangesNis(anchors, z, R, RangeOrder::kSecond);
+  EXPECT_LT(with_bias, 1.0);
+  EXPECT_GT(without, 5.0);
+  const ImmFilter m = imm.Reflected({0.0, 0.0}, {1.0, 0.0});
+  EXPECT_EQ(m.active_biases(), 2u);
+  EXPECT_NEAR(m.range_bias(1), imm.range_bias(1), 1e-12);
+  EXPECT_NEAR(m.range_bias_variance(1), imm.range_bias_variance(1), 1e-12);
+  EXPECT_NEAR(*m.RangesNis(anchors, z, R, RangeOrder::kSecond, {0, 1}), with_bias, 1e-9);
+  imm.EndRangeBias(1);
+  EXPECT_EQ(imm.active_biases(), 0u);
+  imm.Predict(0.02);
+  ExpectSymmetricPsd(imm.P());
+}
+
 // An update's likelihood is the mixture's, log sum_j mu_j L_j: with one mode,
 // the constant-velocity filter's own.
 TEST(ImmFilterTest, UpdateLikelihoodIsTheMixtures) {

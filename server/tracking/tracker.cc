@@ -461,23 +461,37 @@ void Tracker::ApplyUwb(const UwbRanging& r, std::vector<TrackEstimate>* changes)
     obstructed |= c->obstructed;
     if (c->obstructed) ++state_.counters.obstructed;
     corrected.push_back(*c);
-    // An obstructed range is biased long (the first path is lost), so
-    // inflating its sigma does not make it honest: the tracker leaves it out
-    // and relies on the other anchors and its prediction.
     if (!c->dropped && !c->obstructed) usable.push_back(static_cast<int>(i));
   }
-  if (usable.empty()) return;
+  // An obstructed range is long by its episode's NLOS excess, one draw for
+  // as long as the obstruction lasts, so inflating its sigma does not make it
+  // honest. With range bias states (decisions/0016) it enters the range
+  // update as |p - a| + b with b a state of the track's filter; without, it
+  // is left out and the other anchors and the prediction carry the track.
+  const bool bias_states = config_.tracking.range_bias_states &&
+                           config_.tracking.uwb_update == config::UwbUpdate::kRanges;
+  std::vector<int> ranged;  // the ranges the range update uses, by anchor
+  for (size_t i = 0; i < anchors.size(); ++i) {
+    const models::CorrectedRange& c = corrected[i];
+    const bool biased = bias_states && c.obstructed && !c.dropped &&
+                        static_cast<int>(i) < kMaxRangeBiases;
+    if ((!c.dropped && !c.obstructed) || biased) ranged.push_back(static_cast<int>(i));
+  }
+  if (ranged.empty()) return;
+  if (bias_states) SyncRangeBiases(corrected);
 
   // Range measurement in O: anchors moved with the robot; covariance with the
   // anchor-spacing uncertainty (two-anchor layout) correlated between ranges.
   std::vector<Eigen::Vector2d> anchors_O;
-  Eigen::VectorXd z(usable.size());
-  Eigen::MatrixXd Rz = Eigen::MatrixXd::Zero(usable.size(), usable.size());
-  for (size_t k = 0; k < usable.size(); ++k) {
-    anchors_O.push_back(pose.ToO(anchors[usable[k]].p_RA));
-    z(k) = corrected[usable[k]].range_m;
-    Rz(k, k) = corrected[usable[k]].sigma_m * corrected[usable[k]].sigma_m;
+  Eigen::VectorXd z(ranged.size());
+  Eigen::MatrixXd Rz = Eigen::MatrixXd::Zero(ranged.size(), ranged.size());
+  for (size_t k = 0; k < ranged.size(); ++k) {
+    anchors_O.push_back(pose.ToO(anchors[ranged[k]].p_RA));
+    z(k) = corrected[ranged[k]].range_m;
+    Rz(k, k) = corrected[ranged[k]].sigma_m * corrected[ranged[k]].sigma_m;
   }
+  // Each range's bias slot (its anchor), for the ranges that may carry one.
+  const std::vector<int> anchor_ids = bias_states ? ranged : std::vector<int>();
 
   // The closed-form fix (both mirrors), for starting a track and for the
   // closed-form update variant.
@@ -496,7 +510,7 @@ void Tracker::ApplyUwb(const UwbRanging& r, std::vector<TrackEstimate>* changes)
 
   auto range_cov_for = [&](const Track& track) {
     Eigen::MatrixXd R = Rz;
-    if (anchors.size() == 2 && usable.size() == 2) {
+    if (anchors.size() == 2 && ranged.size() == 2) {
       const Eigen::Vector2d e = (anchors_O[0] - anchors_O[1]).normalized();
       Eigen::Vector2d J;
       for (int k = 0; k < 2; ++k) {
@@ -507,7 +521,7 @@ void Tracker::ApplyUwb(const UwbRanging& r, std::vector<TrackEstimate>* changes)
     }
     return R;
   };
-  const double gate = usable.size() == 1 ? gate1_ : gate2_;
+  const double gate = ranged.size() == 1 ? gate1_ : gate2_;
   const RangeOrder range_order = config_.tracking.range_update_second_order
                                      ? RangeOrder::kSecond
                                      : RangeOrder::kFirst;
@@ -529,7 +543,8 @@ void Tracker::ApplyUwb(const UwbRanging& r, std::vector<TrackEstimate>* changes)
       }
       return best;
     }
-    auto nis = track.filter.RangesNis(anchors_O, z, range_cov_for(track), range_order);
+    auto nis =
+        track.filter.RangesNis(anchors_O, z, range_cov_for(track), range_order, anchor_ids);
     return nis.ok() ? *nis : std::numeric_limits<double>::infinity();
   };
   auto update = [&](Track& track) -> bool {
@@ -548,16 +563,16 @@ void Tracker::ApplyUwb(const UwbRanging& r, std::vector<TrackEstimate>* changes)
     const bool reweigh = camera_fresh || config_.tracking.imm_reweigh_on_uwb_alone;
     const double inf = std::numeric_limits<double>::infinity();
     // Outside the view, beside the robot: take on the mirror hypothesis.
-    if (config_.tracking.mirror_hypothesis && anchor_line && usable.size() == 2 &&
+    if (config_.tracking.mirror_hypothesis && anchor_line && ranged.size() == 2 &&
         !camera_fresh && !track.mirror) {
       MaybeSplitMirror(*anchor_line, &track);
     }
-    auto res =
-        track.filter.UpdateRanges(anchors_O, z, R, inf, reweigh, range_order, camera_fresh);
+    auto res = track.filter.UpdateRanges(anchors_O, z, R, inf, reweigh, range_order,
+                                         camera_fresh, anchor_ids);
     if (!res.ok() || !res->applied) return false;
     if (track.mirror) {
-      auto mirror_res =
-          track.mirror->UpdateRanges(anchors_O, z, R, inf, reweigh, range_order, camera_fresh);
+      auto mirror_res = track.mirror->UpdateRanges(anchors_O, z, R, inf, reweigh, range_order,
+                                                   camera_fresh, anchor_ids);
       if (mirror_res.ok() && mirror_res->applied && anchor_line) {
         WeighMirror(*anchor_line, res->log_likelihood, mirror_res->log_likelihood, &track);
       } else {
@@ -702,6 +717,22 @@ void Tracker::ApplyUwb(const UwbRanging& r, std::vector<TrackEstimate>* changes)
                                            : "started from the UWB fix");
   record_source(track);
   changes->push_back(ToEstimate(track, pose));
+}
+
+void Tracker::SyncRangeBiases(const std::vector<models::CorrectedRange>& corrected) {
+  const double sigma = config_.uwb.obstruction.nlos_bias_sigma_m;
+  const double psd = config_.tracking.range_bias_psd;
+  for (auto& [id, track] : state_.tracks) {
+    for (ImmFilter* f : {&track.filter, track.mirror ? &*track.mirror : nullptr}) {
+      if (f == nullptr) continue;
+      for (size_t i = 0; i < corrected.size() && static_cast<int>(i) < kMaxRangeBiases; ++i) {
+        const bool biased = corrected[i].obstructed && !corrected[i].dropped;
+        const int a = static_cast<int>(i);
+        if (biased && !f->range_bias_active(a)) f->StartRangeBias(a, sigma, psd);
+        if (!biased && f->range_bias_active(a)) f->EndRangeBias(a);
+      }
+    }
+  }
 }
 
 void Tracker::Lifecycle(absl::Time t, std::vector<TrackEstimate>* changes) {

@@ -346,6 +346,46 @@ TEST(TrackerTest, OneRangeDoesNotMoveTheTagToABystanderAtTheSameDistance) {
   }
 }
 
+// A bystander standing 5-9 s in the line of sight hides the operator from
+// the camera and flags both anchors' ranges. With the ranges' bias as a
+// state (decisions/0016) the tracker follows on them, UWB only, and never
+// loses the operator; without, it coasts and then loses them for about a
+// third of the run.
+TEST(TrackerTest, ObstructedRangesWithBiasStatesKeepTheOperatorBehindABystander) {
+  auto c = ScenarioConfig("obstruction", 60, 1);
+  SimRun run = Simulate(c);
+  auto lost_fraction = [&](bool bias_states, std::vector<TargetEstimate>* out) {
+    config::TetherConfig cc = c;
+    cc.tracking.range_bias_states = bias_states;
+    Tracker tracker(cc);
+    SetSimTarget(&tracker, *run.sim);
+    *out = Track(&tracker, run);
+    EXPECT_GT(tracker.counters().obstructed, 1000u);
+    int lost = 0;
+    for (const TargetEstimate& e : *out) lost += e.state == TargetState::kLost;
+    return static_cast<double>(lost) / static_cast<double>(out->size());
+  };
+  std::vector<TargetEstimate> with, without;
+  EXPECT_EQ(lost_fraction(true, &with), 0.0);
+  EXPECT_GT(lost_fraction(false, &without), 0.2);
+  EXPECT_EQ(OnABystander(run, with), 0);
+  // The UWB-only outputs (the operator hidden) stay near the operator and
+  // their covariance is not over-confident.
+  int n = 0;
+  double nees = 0.0, sq = 0.0;
+  for (const TargetEstimate& e : with) {
+    if (e.state != TargetState::kUwbOnly || !e.position) continue;
+    const Eigen::Vector2d err =
+        run.sim->TruthAt(e.measurement_time).people[0].p_R - e.position->mean;
+    nees += err.dot(e.position->cov.ldlt().solve(err));
+    sq += err.squaredNorm();
+    ++n;
+  }
+  ASSERT_GT(n, 500);
+  EXPECT_LT(std::sqrt(sq / n), 0.4);
+  EXPECT_LT(nees / n, 2.5);
+}
+
 TEST(TrackerTest, GatedUwbIsCountedNotFused) {
   auto c = ScenarioConfig("straight_walk", 5);
   SimRun run = Simulate(c);

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <map>
+#include <optional>
 #include <set>
 
 #include "Eigen/Dense"
@@ -468,6 +469,25 @@ NlosExcess EstimateNlosExcess(const std::vector<std::vector<CalibrationSample>>&
   if (out.n == 0) return out;
   out.mean_m = sum / out.n;
   out.sd_m = std::sqrt(std::max(0.0, sum2 / out.n - out.mean_m * out.mean_m));
+  // Successive differences within each anchor's flagged ranges.
+  std::vector<double> diffs;
+  for (size_t i = 0; i < flagged_per_anchor.size() && i < offsets.size(); ++i) {
+    std::optional<double> previous;
+    for (const CalibrationSample& s : flagged_per_anchor[i]) {
+      const double e = s.measured_m - offsets[i].Offset(s.measured_m) - s.true_m;
+      if (!std::isfinite(e)) continue;
+      if (previous) diffs.push_back(std::abs(e - *previous));
+      previous = e;
+    }
+  }
+  if (!diffs.empty()) {
+    std::nth_element(diffs.begin(), diffs.begin() + diffs.size() / 2, diffs.end());
+    // |d| of a zero-mean normal difference: its median is 0.6745 sigma_d, and
+    // sigma_d = sqrt(2) sigma_noise.
+    out.noise_sd_m = diffs[diffs.size() / 2] * 1.482602218505602 / std::sqrt(2.0);
+  }
+  out.episode_sd_m =
+      std::sqrt(std::max(0.0, out.sd_m * out.sd_m - out.noise_sd_m * out.noise_sd_m));
   return out;
 }
 
@@ -514,6 +534,7 @@ std::string CalibrationYaml(const models::UwbConfig& base,
                   "\n");
   absl::StrAppend(&y, "    inflate_factor: ", FormatNumber(r.inflate_factor, 9), "\n");
   absl::StrAppend(&y, "    nlos_bias_m: ", FormatNumber(r.nlos_bias_m, 9), "\n");
+  absl::StrAppend(&y, "    nlos_bias_sigma_m: ", FormatNumber(r.nlos_bias_sigma_m, 9), "\n");
   return y;
 }
 

@@ -155,14 +155,25 @@ absl::StatusOr<OffsetFit> FitAndChoose(const std::vector<CalibrationSample>& sam
 
 // Fewer flagged ranges than this leave nlos_bias_m as configured.
 inline constexpr int kMinNlosSamples = 100;
+// The least nlos_bias_sigma_m written [m].
+inline constexpr double kMinNlosBiasSigmaM = 0.01;
 
 // How much longer the flagged ranges are than line of sight explains: the
 // mean and spread of measured - offset(measured) - true over the flagged
 // samples of every anchor, each corrected by its own anchor's offset.
+//
+// The spread splits in two (models::ObstructionRule::nlos_bias_sigma_m): an
+// episode's excess holds for as long as it lasts, its noise changes from one
+// range to the next. The noise is measured from the differences of
+// successive flagged ranges of one anchor (robustly, 1.4826 MAD / sqrt 2, so
+// the few jumps between episodes do not count), the episode spread as what
+// is left of the variance: sqrt(sd^2 - noise^2).
 struct NlosExcess {
   int n = 0;
   double mean_m = 0.0;
   double sd_m = 0.0;
+  double noise_sd_m = 0.0;
+  double episode_sd_m = 0.0;
 };
 NlosExcess EstimateNlosExcess(const std::vector<std::vector<CalibrationSample>>& flagged_per_anchor,
                               const std::vector<models::RangeOffsetModel>& offsets);

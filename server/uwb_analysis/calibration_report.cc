@@ -277,7 +277,11 @@ absl::StatusOr<CalibrationRun> RunCalibration(const CalibrationInputs& in) {
   run.nlos = EstimateNlosExcess(flagged, offsets);
   models::UwbConfig written = run.base.uwb;
   run.nlos_written = run.nlos.n >= kMinNlosSamples;
-  if (run.nlos_written) written.obstruction.nlos_bias_m = std::max(0.0, run.nlos.mean_m);
+  if (run.nlos_written) {
+    written.obstruction.nlos_bias_m = std::max(0.0, run.nlos.mean_m);
+    // Floored: a prior of zero width would pin the tracker's bias state.
+    written.obstruction.nlos_bias_sigma_m = std::max(kMinNlosBiasSigmaM, run.nlos.episode_sd_m);
+  }
 
   std::vector<std::string> comment = {
       "UWB range calibration written by `tether calibrate uwb` (docs/uwb-calibration.md).",
@@ -299,8 +303,9 @@ absl::StatusOr<CalibrationRun> RunCalibration(const CalibrationInputs& in) {
   if (run.nlos_written) {
     comment.push_back(absl::StrFormat(
         "obstruction.nlos_bias_m: the mean excess of %d flagged ranges of the recordings over "
-        "their offset model (sd %.3f m).",
-        run.nlos.n, run.nlos.sd_m));
+        "their offset model (sd %.3f m); nlos_bias_sigma_m: its spread from episode to episode, "
+        "the sd less the range-to-range noise (%.3f m).",
+        run.nlos.n, run.nlos.sd_m, run.nlos.noise_sd_m));
   } else {
     comment.push_back(absl::StrFormat(
         "obstruction.nlos_bias_m: as configured (%d flagged ranges with truth, fewer than %d).",
@@ -631,8 +636,13 @@ std::string CalibrationMarkdown(const CalibrationRun& run, const std::string& co
                                "The %d flagged ranges are %+.1f cm longer than their offset "
                                "model explains (sd %.1f cm): written as `obstruction.nlos_bias_m` "
                                "([decisions/0015](decisions/0015-obstructed-ranges-less-their-"
-                               "mean-bias.md)).\n\n",
-                               run.nlos.n, 100.0 * run.nlos.mean_m, 100.0 * run.nlos.sd_m));
+                               "mean-bias.md)). Of the spread, %.1f cm is noise from one range "
+                               "to the next (successive differences) and %.1f cm stays for an "
+                               "episode: written as `obstruction.nlos_bias_sigma_m`, the prior "
+                               "of the tracker's range bias state ([decisions/0016](decisions/"
+                               "0016-range-bias-states.md)).\n\n",
+                               run.nlos.n, 100.0 * run.nlos.mean_m, 100.0 * run.nlos.sd_m,
+                               100.0 * run.nlos.noise_sd_m, 100.0 * run.nlos.episode_sd_m));
     } else {
       absl::StrAppend(&md, absl::StrFormat("%d flagged ranges with truth, fewer than the %d that "
                                            "`obstruction.nlos_bias_m` is measured from: left as "

@@ -304,11 +304,22 @@ TEST(CalibrationTest, RecoversTheSimulatorsOffsetsFromARecording) {
   EXPECT_NEAR(run->nlos.mean_m, excess, 0.01);  // the fitted offsets are within 1 cm
   EXPECT_GT(run->nlos.mean_m, 0.1);
   EXPECT_LT(run->nlos.mean_m, 0.5);
+  // Its two parts: the simulator's flagged noise is 3 x 0.05 m, and its
+  // episode biases are uniform over 0.4 m (sd 0.115 m), a dozen or so draws
+  // here, so only the order of magnitude is checked.
+  EXPECT_NEAR(run->nlos.noise_sd_m, 0.15, 0.015);
+  EXPECT_GT(run->nlos.episode_sd_m, 0.05);
+  EXPECT_LT(run->nlos.episode_sd_m, 0.2);
+  EXPECT_NEAR(run->nlos.sd_m * run->nlos.sd_m,
+              run->nlos.noise_sd_m * run->nlos.noise_sd_m +
+                  run->nlos.episode_sd_m * run->nlos.episode_sd_m,
+              1e-12);
   // The written configuration parses and carries the fits.
   absl::StatusOr<config::TetherConfig> parsed = config::ParseConfig(run->yaml);
   ASSERT_TRUE(parsed.ok()) << parsed.status() << "\n" << run->yaml;
   EXPECT_FALSE(parsed->uwb.anchors[0].offset.empty());
   EXPECT_NEAR(parsed->uwb.obstruction.nlos_bias_m, run->nlos.mean_m, 1e-6);
+  EXPECT_NEAR(parsed->uwb.obstruction.nlos_bias_sigma_m, run->nlos.episode_sd_m, 1e-6);
   EXPECT_THAT(CalibrationMarkdown(*run, "tether calibrate uwb"), HasSubstr("## Recordings"));
   std::remove(path.c_str());
 }
