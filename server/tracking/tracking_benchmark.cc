@@ -45,7 +45,8 @@ BENCHMARK(BM_CvPredictUpdateRangesSecondOrder);
 // The operator's track per UWB cycle: the IMM's mix, predict, second-order
 // range update and reweigh: state.range(0) = 0 the steady and manoeuvring
 // modes, 1 with the standing mode too, 2 with the smooth one as well (the
-// default; decisions/0004).
+// default; decisions/0004). state.range(1) = 1: both anchors' ranges flagged,
+// with their bias states (decisions/0016: the augmented 8-state path).
 void BM_ImmPredictUpdateRanges(benchmark::State& state) {
   std::vector<MotionMode> modes = {{0.05, 4.0}, {2.0, 1.5}};
   if (state.range(0) == 2) {
@@ -65,13 +66,19 @@ void BM_ImmPredictUpdateRanges(benchmark::State& state) {
   Eigen::VectorXd z(2);
   z << (Eigen::Vector2d(4, 1) - anchors[0]).norm(), (Eigen::Vector2d(4, 1) - anchors[1]).norm();
   const Eigen::MatrixXd R = Eigen::MatrixXd::Identity(2, 2) * 0.0025;
+  std::vector<int> anchor_ids;
+  if (state.range(1) == 1) {
+    f.StartRangeBias(0, 0.15, 0.002);
+    f.StartRangeBias(1, 0.15, 0.002);
+    anchor_ids = {0, 1};
+  }
   for (auto _ : state) {
     f.Predict(0.02);
-    auto r = f.UpdateRanges(anchors, z, R, 1e9, true, RangeOrder::kSecond);
+    auto r = f.UpdateRanges(anchors, z, R, 1e9, true, RangeOrder::kSecond, true, anchor_ids);
     benchmark::DoNotOptimize(r);
   }
 }
-BENCHMARK(BM_ImmPredictUpdateRanges)->Arg(0)->Arg(1)->Arg(2);
+BENCHMARK(BM_ImmPredictUpdateRanges)->ArgsProduct({{0, 1, 2}, {0, 1}});
 
 }  // namespace
 }  // namespace tether::tracking
