@@ -620,8 +620,11 @@ std::string CalibrationMarkdown(const CalibrationRun& run, const std::string& co
                     "truth (the simulator's): the operator's true position, interpolated to each "
                     "UWB cycle, gives the true range to every anchor; ranges the recorded "
                     "obstruction rule flags are left out of the offset fit and give "
-                    "`obstruction.nlos_bias_m`, their mean excess over it. `calibration_test` "
-                    "recovers the simulator's built-in offsets this way to 1 cm.\n\n");
+                    "`obstruction.nlos_bias_m`, their mean excess over it, and "
+                    "`obstruction.nlos_bias_sigma_m`, its spread from one obstruction episode to "
+                    "the next (the spread less the range-to-range noise). `calibration_test` "
+                    "recovers the simulator's built-in offsets this way to 1 cm, its flagged "
+                    "noise (0.15 m) to 0.3 cm.\n\n");
   } else {
     absl::StrAppend(&md, "## Recordings\n\n",
                     "| recording | source | UWB cycles | ranges | used (LOS, with truth) | flagged "
