@@ -11,6 +11,37 @@ namespace {
 // once (the usual floor against numerical lock-out).
 constexpr double kMinModeProbability = 1e-4;
 
+// The moment-matched mix of filters with weights w: mean sum_i w_i x_i and
+// covariance sum_i w_i (P_i + (x_i - x)(x_i - x)^T), of the motion state
+// (N = 4) or of the state with the range biases (N = 8).
+template <int N>
+void MomentMatch(const std::vector<CvFilter>& filters, const std::vector<double>& w,
+                 Eigen::Matrix<double, N, 1>* x, Eigen::Matrix<double, N, N>* P) {
+  using Vector = Eigen::Matrix<double, N, 1>;
+  using Matrix = Eigen::Matrix<double, N, N>;
+  auto state = [&](size_t i) -> Vector {
+    if constexpr (N == 4) {
+      return filters[i].x();
+    } else {
+      return filters[i].augmented_x();
+    }
+  };
+  auto cov = [&](size_t i) -> Matrix {
+    if constexpr (N == 4) {
+      return filters[i].P();
+    } else {
+      return filters[i].augmented_P();
+    }
+  };
+  x->setZero();
+  for (size_t i = 0; i < filters.size(); ++i) *x += w[i] * state(i);
+  P->setZero();
+  for (size_t i = 0; i < filters.size(); ++i) {
+    const Vector d = state(i) - *x;
+    *P += w[i] * (cov(i) + d * d.transpose());
+  }
+}
+
 }  // namespace
 
 ImmFilter::ImmFilter(std::vector<MotionMode> modes, const Eigen::Vector2d& p,
@@ -59,27 +90,19 @@ void ImmFilter::Predict(double dt_s, bool quiet_observable) {
         mixed.push_back(filters_[j]);
         continue;
       }
+      std::vector<double> w(n);
+      for (size_t i = 0; i < n; ++i) w[i] = pi[i][j] * mu_[i] / c[j];
       if (biases != 0) {
-        Vector8 x0 = Vector8::Zero();
-        for (size_t i = 0; i < n; ++i) {
-          x0 += pi[i][j] * mu_[i] / c[j] * filters_[i].augmented_x();
-        }
-        Matrix8 P0 = Matrix8::Zero();
-        for (size_t i = 0; i < n; ++i) {
-          const Vector8 d = filters_[i].augmented_x() - x0;
-          P0 += pi[i][j] * mu_[i] / c[j] * (filters_[i].augmented_P() + d * d.transpose());
-        }
+        Vector8 x0;
+        Matrix8 P0;
+        MomentMatch(filters_, w, &x0, &P0);
         mixed.push_back(CvFilter::FromAugmented(x0, P0, biases, filters_[0].bias_psd()));
-        continue;
+      } else {
+        Vector4 x0;
+        Matrix4 P0;
+        MomentMatch(filters_, w, &x0, &P0);
+        mixed.push_back(CvFilter::FromState(x0, P0));
       }
-      Vector4 x0 = Vector4::Zero();
-      for (size_t i = 0; i < n; ++i) x0 += pi[i][j] * mu_[i] / c[j] * filters_[i].x();
-      Matrix4 P0 = Matrix4::Zero();
-      for (size_t i = 0; i < n; ++i) {
-        const Vector4 d = filters_[i].x() - x0;
-        P0 += pi[i][j] * mu_[i] / c[j] * (filters_[i].P() + d * d.transpose());
-      }
-      mixed.push_back(CvFilter::FromState(x0, P0));
     }
     filters_ = std::move(mixed);
     mu_ = c;
@@ -252,22 +275,10 @@ ImmFilter ImmFilter::Reflected(const Eigen::Vector2d& point, const Eigen::Vector
 }
 
 void ImmFilter::Combine() {
-  x_.setZero();
-  for (size_t j = 0; j < filters_.size(); ++j) x_ += mu_[j] * filters_[j].x();
-  P_.setZero();
-  for (size_t j = 0; j < filters_.size(); ++j) {
-    const Vector4 d = filters_[j].x() - x_;
-    P_ += mu_[j] * (filters_[j].P() + d * d.transpose());
-  }
+  MomentMatch(filters_, mu_, &x_, &P_);
   P_ = 0.5 * (P_ + P_.transpose());
   if (active_biases() == 0) return;
-  augmented_x_.setZero();
-  for (size_t j = 0; j < filters_.size(); ++j) augmented_x_ += mu_[j] * filters_[j].augmented_x();
-  augmented_P_.setZero();
-  for (size_t j = 0; j < filters_.size(); ++j) {
-    const Vector8 d = filters_[j].augmented_x() - augmented_x_;
-    augmented_P_ += mu_[j] * (filters_[j].augmented_P() + d * d.transpose());
-  }
+  MomentMatch(filters_, mu_, &augmented_x_, &augmented_P_);
   augmented_P_ = 0.5 * (augmented_P_ + augmented_P_.transpose());
 }
 
