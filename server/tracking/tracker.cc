@@ -483,15 +483,22 @@ void Tracker::ApplyUwb(const UwbRanging& r, std::vector<TrackEstimate>* changes)
   // Range measurement in O: anchors moved with the robot; covariance with the
   // anchor-spacing uncertainty (two-anchor layout) correlated between ranges.
   std::vector<Eigen::Vector2d> anchors_O;
-  Eigen::VectorXd z(ranged.size());
-  Eigen::MatrixXd Rz = Eigen::MatrixXd::Zero(ranged.size(), ranged.size());
-  for (size_t k = 0; k < ranged.size(); ++k) {
-    anchors_O.push_back(pose.ToO(anchors[ranged[k]].p_RA));
-    z(k) = corrected[ranged[k]].range_m;
-    Rz(k, k) = corrected[ranged[k]].sigma_m * corrected[ranged[k]].sigma_m;
-  }
-  // Each range's bias slot (its anchor), for the ranges that may carry one.
-  const std::vector<int> anchor_ids = bias_states ? ranged : std::vector<int>();
+  Eigen::VectorXd z;
+  Eigen::MatrixXd Rz;
+  std::vector<int> anchor_ids;  // each range's bias slot (its anchor)
+  const auto use_ranges = [&](const std::vector<int>& set) {
+    ranged = set;
+    anchors_O.clear();
+    z.resize(ranged.size());
+    Rz = Eigen::MatrixXd::Zero(ranged.size(), ranged.size());
+    for (size_t k = 0; k < ranged.size(); ++k) {
+      anchors_O.push_back(pose.ToO(anchors[ranged[k]].p_RA));
+      z(k) = corrected[ranged[k]].range_m;
+      Rz(k, k) = corrected[ranged[k]].sigma_m * corrected[ranged[k]].sigma_m;
+    }
+    anchor_ids = bias_states ? ranged : std::vector<int>();
+  };
+  use_ranges(std::vector<int>(ranged));
 
   // The closed-form fix (both mirrors), for starting a track and for the
   // closed-form update variant.
@@ -521,7 +528,7 @@ void Tracker::ApplyUwb(const UwbRanging& r, std::vector<TrackEstimate>* changes)
     }
     return R;
   };
-  const double gate = ranged.size() == 1 ? gate1_ : gate2_;
+  double gate = ranged.size() == 1 ? gate1_ : gate2_;
   const RangeOrder range_order = config_.tracking.range_update_second_order
                                      ? RangeOrder::kSecond
                                      : RangeOrder::kFirst;
@@ -646,8 +653,19 @@ void Tracker::ApplyUwb(const UwbRanging& r, std::vector<TrackEstimate>* changes)
     }
   };
 
-  // 1. The operator's track, if UWB agrees with it.
   auto op = state_.tracks.find(state_.operator_track);
+  // A flagged range whose excess lies far beyond its bias's prior (a real
+  // no-direct-path range can be metres long, docs/uwb-obstruction.md) would
+  // take the unflagged ranges down with it at the gate; then it is left out
+  // (counted as gated) and the others go on alone, as without bias states.
+  if (ranged.size() > usable.size() && !usable.empty() && op != state_.tracks.end() &&
+      !(nis_of(op->second) <= gate)) {
+    ++state_.counters.gated_uwb;
+    use_ranges(usable);
+    gate = ranged.size() == 1 ? gate1_ : gate2_;
+  }
+
+  // 1. The operator's track, if UWB agrees with it.
   if (op != state_.tracks.end() && nis_of(op->second) <= gate) {
     // Two ranges agree with two mirror positions. While the camera does not
     // see the operator's track, a confirmed track the camera does see that

@@ -45,7 +45,7 @@ struct RobotPose {
 struct TrackerCounters {
   uint64_t uwb_updates = 0;
   uint64_t camera_updates = 0;
-  uint64_t gated_uwb = 0;      // UWB cycles rejected by the chi-square gate
+  uint64_t gated_uwb = 0;      // UWB cycles (or their flagged ranges) rejected by the chi-square gate
   uint64_t gated_camera = 0;   // detections that matched no track and started one
   uint64_t late = 0;           // measurements fused by re-running history
   uint64_t too_late = 0;       // older than the history: dropped

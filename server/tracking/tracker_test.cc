@@ -405,6 +405,46 @@ TEST(TrackerTest, GatedUwbIsCountedNotFused) {
   EXPECT_LT((out.target->position->mean - before).norm(), 0.05);
 }
 
+// A flagged range metres longer than its bias's prior explains (a real range
+// without a direct path) must not take the good range down with it at the
+// gate: it is left out and counted, and the unflagged range still updates.
+TEST(TrackerTest, AFlaggedRangeFarBeyondItsBiasLeavesTheOtherRangeInUse) {
+  auto c = ScenarioConfig("straight_walk", 5);
+  SimRun run = Simulate(c);
+  Tracker tracker(c);
+  SetSimTarget(&tracker, *run.sim);
+  auto estimates = Track(&tracker, run);
+  ASSERT_FALSE(estimates.empty());
+  ASSERT_TRUE(estimates.back().position);
+  const absl::Time t0 = estimates.back().measurement_time;
+  const Eigen::Vector2d p = estimates.back().position->mean;
+  const uint64_t gated = tracker.counters().gated_uwb;
+  const uint64_t updates = tracker.counters().uwb_updates;
+  models::RangeDiagnostics flagged;  // RX - FP = 12 dB: obstructed
+  flagged.rx_power_dbm = -80.0;
+  flagged.first_path_power_dbm = -92.0;
+  models::RangeDiagnostics clear;
+  clear.rx_power_dbm = -80.0;
+  clear.first_path_power_dbm = -82.0;
+  for (int k = 1; k <= 20; ++k) {
+    UwbRanging r;
+    r.capture_time = t0 + absl::Milliseconds(10 * k);
+    for (size_t i = 0; i < c.uwb.anchors.size(); ++i) {
+      const double range = (p - c.uwb.anchors[i].p_RA).norm();
+      // The tracker corrects with the configured offsets; invert them.
+      const double measured = range + c.uwb.anchors[i].offset.Offset(range);
+      r.ranges.push_back(i == 0 ? models::UwbRange{measured + 3.0, flagged}
+                                : models::UwbRange{measured, clear});
+    }
+    auto out = tracker.Process(r);
+    ASSERT_TRUE(out.target && out.target->position);
+    EXPECT_LT((out.target->position->mean - p).norm(), 0.3) << k;
+  }
+  EXPECT_EQ(tracker.counters().gated_uwb, gated + 20);
+  EXPECT_EQ(tracker.counters().uwb_updates, updates + 20);
+  EXPECT_GE(tracker.counters().obstructed, 20u);
+}
+
 TEST(TrackerTest, AStandingPersonStaysStillWhileTheRobotTurns) {
   config::TetherConfig c = config::DefaultConfig();
   Tracker tracker(c);
