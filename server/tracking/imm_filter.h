@@ -81,7 +81,9 @@ class ImmFilter {
   void StartRangeBias(int anchor, double sigma_m, double bias_psd);
   void EndRangeBias(int anchor);
   unsigned active_biases() const;
-  bool range_bias_active(int anchor) const { return (active_biases() >> anchor) & 1u; }
+  bool range_bias_active(int anchor) const {
+    return anchor >= 0 && anchor < kMaxRangeBiases && (active_biases() >> anchor) & 1u;
+  }
   // The mix's bias estimate and variance for anchor `anchor` (active).
   double range_bias(int anchor) const { return augmented_x_(4 + anchor); }
   double range_bias_variance(int anchor) const { return augmented_P_(4 + anchor, 4 + anchor); }

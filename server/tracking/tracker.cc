@@ -466,19 +466,25 @@ void Tracker::ApplyUwb(const UwbRanging& r, std::vector<TrackEstimate>* changes)
   // An obstructed range is long by its episode's NLOS excess, one draw for
   // as long as the obstruction lasts, so inflating its sigma does not make it
   // honest. With range bias states (decisions/0016) it enters the range
-  // update as |p - a| + b with b a state of the track's filter; without, it
-  // is left out and the other anchors and the prediction carry the track.
+  // update as |p - a| + b with b a state of the track's filter, started where
+  // the camera has just seen the track (so that b is learnt from a known
+  // position); otherwise it is left out and the other anchors and the
+  // prediction carry the track.
   const bool bias_states = config_.tracking.range_bias_states &&
                            config_.tracking.uwb_update == config::UwbUpdate::kRanges;
-  std::vector<int> ranged;  // the ranges the range update uses, by anchor
+  if (bias_states) SyncRangeBiases(corrected, t);
+  // The ranges the range update uses, by anchor: the unflagged ones, and the
+  // flagged ones whose bias the operator's track carries.
+  std::vector<int> ranged;
+  const auto op_for_bias = state_.tracks.find(state_.operator_track);
   for (size_t i = 0; i < anchors.size(); ++i) {
     const models::CorrectedRange& c = corrected[i];
     const bool biased = bias_states && c.obstructed && !c.dropped &&
-                        static_cast<int>(i) < kMaxRangeBiases;
+                        op_for_bias != state_.tracks.end() &&
+                        op_for_bias->second.filter.range_bias_active(static_cast<int>(i));
     if ((!c.dropped && !c.obstructed) || biased) ranged.push_back(static_cast<int>(i));
   }
   if (ranged.empty()) return;
-  if (bias_states) SyncRangeBiases(corrected);
 
   // Range measurement in O: anchors moved with the robot; covariance with the
   // anchor-spacing uncertainty (two-anchor layout) correlated between ranges.
@@ -737,7 +743,7 @@ void Tracker::ApplyUwb(const UwbRanging& r, std::vector<TrackEstimate>* changes)
   changes->push_back(ToEstimate(track, pose));
 }
 
-void Tracker::SyncRangeBiases(const std::vector<models::CorrectedRange>& corrected) {
+void Tracker::SyncRangeBiases(const std::vector<models::CorrectedRange>& corrected, absl::Time t) {
   const double sigma = config_.uwb.obstruction.nlos_bias_sigma_m;
   const double psd = config_.tracking.range_bias_psd;
   for (auto& [id, track] : state_.tracks) {
@@ -746,7 +752,9 @@ void Tracker::SyncRangeBiases(const std::vector<models::CorrectedRange>& correct
       for (size_t i = 0; i < corrected.size() && static_cast<int>(i) < kMaxRangeBiases; ++i) {
         const bool biased = corrected[i].obstructed && !corrected[i].dropped;
         const int a = static_cast<int>(i);
-        if (biased && !f->range_bias_active(a)) f->StartRangeBias(a, sigma, psd);
+        if (biased && !f->range_bias_active(a) && CameraFresh(track, t)) {
+          f->StartRangeBias(a, sigma, psd);
+        }
         if (!biased && f->range_bias_active(a)) f->EndRangeBias(a);
       }
     }

@@ -152,9 +152,10 @@ class Tracker {
   // sequence number, no state-change bookkeeping).
   TrackerOutput Apply(const Measurement& m, bool emit, bool revise = false);
   void ApplyCamera(const PersonDetections& d, std::vector<TrackEstimate>* changes);
-  // Starts and ends the range bias states of every track's filters to match
-  // which anchors' ranges are flagged (decisions/0016).
-  void SyncRangeBiases(const std::vector<models::CorrectedRange>& corrected);
+  // Ends the range bias states of every track's filters whose anchor's range
+  // is no longer flagged, and starts one for a newly flagged anchor on each
+  // track the camera saw within camera_fresh of t (decisions/0016).
+  void SyncRangeBiases(const std::vector<models::CorrectedRange>& corrected, absl::Time t);
   void ApplyUwb(const UwbRanging& r, std::vector<TrackEstimate>* changes);
   void PredictAll(absl::Time t);
   // The operator's track had a UWB update within TrackingConfig::uwb_fresh of t.

@@ -221,15 +221,13 @@ void ExpectTheRightSideAllAround(bool body_sway, const std::vector<uint64_t>& se
     // side 94.7-100 %, within 0.5 m 89.4-100 % here (rails seeds 9 and 8 the
     // lowest; the 89.4 % is clang-14's figure for seed 8, 91.1 % with gcc).
     // A track that leaves on the mirror side scores 60-80 % on both, and its
-    // worst error is the 2.5 m between the sides. The worst errors here are
-    // 0.70-1.48 m with gcc and 0.70-1.64 m with clang-14 (seed 11 with sway,
-    // where the track and its mirror swap as the operator crosses the
-    // anchors' line; at most 1.25 m before the range bias states,
-    // decisions/0016): the bound sits between those and the mirror's 2.5 m.
+    // worst error is the 2.5 m between the sides; here the worst is at most
+    // 1.21 m with gcc and 1.46 m with clang-14 (decisions/0016: a bias state
+    // started on a track the camera did not see made it 1.48 / 1.64 m).
     EXPECT_GT(static_cast<double>(right_side) / behind, 0.93)
         << "seed " << seed << " sway " << body_sway << ": the mirror solution was taken";
     EXPECT_GT(static_cast<double>(close) / behind, 0.85) << "seed " << seed << " sway " << body_sway;
-    EXPECT_LT(worst, 1.9) << "seed " << seed << " sway " << body_sway;
+    EXPECT_LT(worst, 1.6) << "seed " << seed << " sway " << body_sway;
     EXPECT_GT(tracker.counters().mirror_splits, 0u) << "seed " << seed;
   }
 }
