@@ -475,19 +475,20 @@ void Tracker::ApplyUwb(const UwbRanging& r, std::vector<TrackEstimate>* changes)
   if (bias_states) SyncRangeBiases(corrected, t);
   // The ranges the range update uses, by anchor: the unflagged ones, and the
   // flagged ones whose bias the operator's track carries.
-  std::vector<int> ranged;
-  const auto op_for_bias = state_.tracks.find(state_.operator_track);
+  std::vector<int> with_flagged;
+  auto op = state_.tracks.find(state_.operator_track);
   for (size_t i = 0; i < anchors.size(); ++i) {
     const models::CorrectedRange& c = corrected[i];
     const bool biased = bias_states && c.obstructed && !c.dropped &&
-                        op_for_bias != state_.tracks.end() &&
-                        op_for_bias->second.filter.range_bias_active(static_cast<int>(i));
-    if ((!c.dropped && !c.obstructed) || biased) ranged.push_back(static_cast<int>(i));
+                        op != state_.tracks.end() &&
+                        op->second.filter.range_bias_active(static_cast<int>(i));
+    if ((!c.dropped && !c.obstructed) || biased) with_flagged.push_back(static_cast<int>(i));
   }
-  if (ranged.empty()) return;
+  if (with_flagged.empty()) return;
 
   // Range measurement in O: anchors moved with the robot; covariance with the
   // anchor-spacing uncertainty (two-anchor layout) correlated between ranges.
+  std::vector<int> ranged;
   std::vector<Eigen::Vector2d> anchors_O;
   Eigen::VectorXd z;
   Eigen::MatrixXd Rz;
@@ -504,7 +505,7 @@ void Tracker::ApplyUwb(const UwbRanging& r, std::vector<TrackEstimate>* changes)
     }
     anchor_ids = bias_states ? ranged : std::vector<int>();
   };
-  use_ranges(std::vector<int>(ranged));
+  use_ranges(with_flagged);
 
   // The closed-form fix (both mirrors), for starting a track and for the
   // closed-form update variant.
@@ -659,7 +660,6 @@ void Tracker::ApplyUwb(const UwbRanging& r, std::vector<TrackEstimate>* changes)
     }
   };
 
-  auto op = state_.tracks.find(state_.operator_track);
   // A flagged range whose excess lies far beyond its bias's prior (a real
   // no-direct-path range can be metres long, docs/uwb-obstruction.md) would
   // take the unflagged ranges down with it at the gate; then it is left out

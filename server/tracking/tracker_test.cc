@@ -388,21 +388,29 @@ TEST(TrackerTest, ObstructedRangesWithBiasStatesKeepTheOperatorBehindABystander)
   EXPECT_LT(nees / n, 2.5);
 }
 
+// A tracker that has followed the operator through 5 s of `straight_walk`.
+struct Followed {
+  config::TetherConfig config = ScenarioConfig("straight_walk", 5);
+  SimRun run = Simulate(config);
+  Tracker tracker{config};
+  std::vector<TargetEstimate> estimates;
+  Followed() {
+    SetSimTarget(&tracker, *run.sim);
+    estimates = Track(&tracker, run);
+  }
+};
+
 TEST(TrackerTest, GatedUwbIsCountedNotFused) {
-  auto c = ScenarioConfig("straight_walk", 5);
-  SimRun run = Simulate(c);
-  Tracker tracker(c);
-  SetSimTarget(&tracker, *run.sim);
-  auto estimates = Track(&tracker, run);
-  ASSERT_FALSE(estimates.empty());
-  ASSERT_TRUE(estimates.back().position);
-  const Eigen::Vector2d before = estimates.back().position->mean;
-  const uint64_t gated = tracker.counters().gated_uwb;
+  Followed f;
+  ASSERT_FALSE(f.estimates.empty());
+  ASSERT_TRUE(f.estimates.back().position);
+  const Eigen::Vector2d before = f.estimates.back().position->mean;
+  const uint64_t gated = f.tracker.counters().gated_uwb;
   UwbRanging bad;
-  bad.capture_time = estimates.back().measurement_time + absl::Milliseconds(1);
-  for (size_t i = 0; i < c.uwb.anchors.size(); ++i) bad.ranges.push_back({30.0 + i, {}});
-  auto out = tracker.Process(bad);
-  EXPECT_EQ(tracker.counters().gated_uwb, gated + 1);
+  bad.capture_time = f.estimates.back().measurement_time + absl::Milliseconds(1);
+  for (size_t i = 0; i < f.config.uwb.anchors.size(); ++i) bad.ranges.push_back({30.0 + i, {}});
+  auto out = f.tracker.Process(bad);
+  EXPECT_EQ(f.tracker.counters().gated_uwb, gated + 1);
   ASSERT_TRUE(out.target && out.target->position);
   EXPECT_LT((out.target->position->mean - before).norm(), 0.05);
 }
@@ -411,17 +419,13 @@ TEST(TrackerTest, GatedUwbIsCountedNotFused) {
 // without a direct path) must not take the good range down with it at the
 // gate: it is left out and counted, and the unflagged range still updates.
 TEST(TrackerTest, AFlaggedRangeFarBeyondItsBiasLeavesTheOtherRangeInUse) {
-  auto c = ScenarioConfig("straight_walk", 5);
-  SimRun run = Simulate(c);
-  Tracker tracker(c);
-  SetSimTarget(&tracker, *run.sim);
-  auto estimates = Track(&tracker, run);
-  ASSERT_FALSE(estimates.empty());
-  ASSERT_TRUE(estimates.back().position);
-  const absl::Time t0 = estimates.back().measurement_time;
-  const Eigen::Vector2d p = estimates.back().position->mean;
-  const uint64_t gated = tracker.counters().gated_uwb;
-  const uint64_t updates = tracker.counters().uwb_updates;
+  Followed f;
+  ASSERT_FALSE(f.estimates.empty());
+  ASSERT_TRUE(f.estimates.back().position);
+  const absl::Time t0 = f.estimates.back().measurement_time;
+  const Eigen::Vector2d p = f.estimates.back().position->mean;
+  const uint64_t gated = f.tracker.counters().gated_uwb;
+  const uint64_t updates = f.tracker.counters().uwb_updates;
   models::RangeDiagnostics flagged;  // RX - FP = 12 dB: obstructed
   flagged.rx_power_dbm = -80.0;
   flagged.first_path_power_dbm = -92.0;
@@ -431,20 +435,20 @@ TEST(TrackerTest, AFlaggedRangeFarBeyondItsBiasLeavesTheOtherRangeInUse) {
   for (int k = 1; k <= 20; ++k) {
     UwbRanging r;
     r.capture_time = t0 + absl::Milliseconds(10 * k);
-    for (size_t i = 0; i < c.uwb.anchors.size(); ++i) {
-      const double range = (p - c.uwb.anchors[i].p_RA).norm();
+    for (size_t i = 0; i < f.config.uwb.anchors.size(); ++i) {
+      const double range = (p - f.config.uwb.anchors[i].p_RA).norm();
       // The tracker corrects with the configured offsets; invert them.
-      const double measured = range + c.uwb.anchors[i].offset.Offset(range);
+      const double measured = range + f.config.uwb.anchors[i].offset.Offset(range);
       r.ranges.push_back(i == 0 ? models::UwbRange{measured + 3.0, flagged}
                                 : models::UwbRange{measured, clear});
     }
-    auto out = tracker.Process(r);
+    auto out = f.tracker.Process(r);
     ASSERT_TRUE(out.target && out.target->position);
     EXPECT_LT((out.target->position->mean - p).norm(), 0.3) << k;
   }
-  EXPECT_EQ(tracker.counters().gated_uwb, gated + 20);
-  EXPECT_EQ(tracker.counters().uwb_updates, updates + 20);
-  EXPECT_GE(tracker.counters().obstructed, 20u);
+  EXPECT_EQ(f.tracker.counters().gated_uwb, gated + 20);
+  EXPECT_EQ(f.tracker.counters().uwb_updates, updates + 20);
+  EXPECT_GE(f.tracker.counters().obstructed, 20u);
 }
 
 TEST(TrackerTest, AStandingPersonStaysStillWhileTheRobotTurns) {
