@@ -196,7 +196,7 @@ struct TrackingConfig {
   // range_bias_psd [m^2/s] while it lasts. false = flagged ranges are left
   // out (under either obstruction policy).
   bool range_bias_states = true;
-  double range_bias_psd = 0.002;
+  double range_bias_psd = 0.0001;
   // Two ranges cannot tell a point from its mirror across the anchors' line.
   // Outside the camera's view, when more than mirror_split_probability of the
   // track's position lies beyond that line, the track carries its mirror

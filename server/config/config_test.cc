@@ -137,7 +137,7 @@ TEST(ConfigTest, RangeUpdateOrderAndMirrorHypothesis) {
 
 TEST(ConfigTest, RangeBiasStates) {
   EXPECT_TRUE(DefaultConfig().tracking.range_bias_states);
-  EXPECT_DOUBLE_EQ(DefaultConfig().tracking.range_bias_psd, 0.002);
+  EXPECT_DOUBLE_EQ(DefaultConfig().tracking.range_bias_psd, 0.0001);
   EXPECT_DOUBLE_EQ(DefaultConfig().uwb.obstruction.nlos_bias_sigma_m, 0.15);
   absl::StatusOr<TetherConfig> c = ParseConfig(
       "tracking: {range_bias_states: false, range_bias_psd: 0}\n"

@@ -66,7 +66,9 @@ struct ObstructionRule {
   std::optional<double> min_first_path_power_dbm;     // flag if fp < this
   std::optional<double> max_cir_rise_time_ns;         // flag if rise time > this
   ObstructionPolicy policy = ObstructionPolicy::kInflate;
-  double inflate_factor = 4.0;
+  // 3: the built-in simulator's flagged range noise, 0.153 m = 3.06 x 0.05 m,
+  // as `tether calibrate uwb --recording` measures it (decisions/0017).
+  double inflate_factor = 3.0;
   // Under kInflate, the mean excess subtracted from a flagged range [m]: with
   // the direct path weakened or lost an obstructed range is long, never short,
   // so the inflated sigma alone leaves it biased (decisions/0015).

@@ -636,7 +636,7 @@ TEST(CorrectRangeTest, InvalidRangesAreErrors) {
 TEST(ObstructionRuleTest, PowerGapInflatesOrDrops) {
   UwbAnchor anchor;
   anchor.sigma_m = 0.05;
-  ObstructionRule rule;  // max gap 6 dB, inflate x4, less 0.3 m
+  ObstructionRule rule;  // max gap 6 dB, inflate x3, less 0.3 m
   UwbRange range;
   range.range_m = 4.0;
   range.diagnostics.rx_power_dbm = -80.0;
@@ -651,7 +651,7 @@ TEST(ObstructionRuleTest, PowerGapInflatesOrDrops) {
   ASSERT_TRUE(inflated.ok());
   EXPECT_TRUE(inflated->obstructed);
   EXPECT_FALSE(inflated->dropped);
-  EXPECT_DOUBLE_EQ(inflated->sigma_m, 0.20);
+  EXPECT_NEAR(inflated->sigma_m, 0.15, 1e-15);
   EXPECT_DOUBLE_EQ(inflated->range_m, 3.7);  // the mean NLOS excess removed
 
   rule.policy = ObstructionPolicy::kDrop;

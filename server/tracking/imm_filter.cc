@@ -50,6 +50,7 @@ ImmFilter::ImmFilter(std::vector<MotionMode> modes, const Eigen::Vector2d& p,
   if (modes_.empty()) modes_.push_back(MotionMode());
   for (size_t i = 0; i < modes_.size(); ++i) filters_.emplace_back(p, cov_p, velocity_sigma_mps);
   mu_.assign(modes_.size(), 1.0 / static_cast<double>(modes_.size()));
+  camera_mu_ = mu_;
   Combine();
 }
 
@@ -136,9 +137,19 @@ absl::StatusOr<UpdateResult> ImmFilter::UpdateModes(UpdateFn update, bool reweig
   for (size_t j = 0; j < n; ++j) mixture += mu_[j] * std::exp(log_l[j] - top_l);
   if (n > 1 && reweigh) {
     std::vector<double> weigh = log_l;
+    // Out of the camera's view, a standing share the camera confirmed is
+    // weighed on its own likelihood and capped below (see UpdateRanges).
+    bool standing_confirmed = false;
     if (!quiet_observable) {
-      // The quiet modes keep their share: each weighed by the other modes'
-      // mean likelihood.
+      double confirmed = 0.0;
+      for (size_t j = 0; j < n; ++j) {
+        if (modes_[j].standing) confirmed += camera_mu_[j];
+      }
+      standing_confirmed = confirmed >= kConfirmedStandingShare;
+    }
+    if (!quiet_observable) {
+      // The other quiet modes keep their share: each weighed by the other
+      // modes' mean likelihood.
       const double top_w = *std::max_element(weigh.begin(), weigh.end());
       double moving_mu = 0.0, moving_l = 0.0;
       for (size_t j = 0; j < n; ++j) {
@@ -148,7 +159,9 @@ absl::StatusOr<UpdateResult> ImmFilter::UpdateModes(UpdateFn update, bool reweig
       }
       if (moving_mu > 0.0 && moving_l > 0.0) {
         for (size_t j = 0; j < n; ++j) {
-          if (modes_[j].quiet()) weigh[j] = top_w + std::log(moving_l / moving_mu);
+          if (modes_[j].quiet() && !(standing_confirmed && modes_[j].standing)) {
+            weigh[j] = top_w + std::log(moving_l / moving_mu);
+          }
         }
       }
     }
@@ -162,7 +175,26 @@ absl::StatusOr<UpdateResult> ImmFilter::UpdateModes(UpdateFn update, bool reweig
     sum = 0.0;
     for (double m : mu_) sum += m;
     for (double& m : mu_) m /= sum;
+    if (standing_confirmed) {
+      // What the cap takes from a standing mode goes to the walking modes
+      // (not quiet), in proportion.
+      double excess = 0.0, moving = 0.0;
+      for (size_t j = 0; j < n; ++j) {
+        if (modes_[j].standing && mu_[j] > camera_mu_[j]) {
+          excess += mu_[j] - camera_mu_[j];
+          mu_[j] = camera_mu_[j];
+        } else if (!modes_[j].quiet()) {
+          moving += mu_[j];
+        }
+      }
+      if (excess > 0.0 && moving > 0.0) {
+        for (size_t j = 0; j < n; ++j) {
+          if (!modes_[j].quiet()) mu_[j] *= 1.0 + excess / moving;
+        }
+      }
+    }
   }
+  if (quiet_observable) camera_mu_ = mu_;
   Combine();
   UpdateResult result;
   result.applied = true;

@@ -35,6 +35,10 @@ struct MotionMode {
 
 class ImmFilter {
  public:
+  // See UpdateRanges: the standing share above which the camera has
+  // confirmed that a person stands.
+  static constexpr double kConfirmedStandingShare = 0.5;
+
   ImmFilter() = default;
   // Modes (at least one) start with equal probability.
   ImmFilter(std::vector<MotionMode> modes, const Eigen::Vector2d& p, const Eigen::Matrix2d& cov_p,
@@ -56,7 +60,13 @@ class ImmFilter {
   // them: for measurements blind to the difference between the modes (ranges
   // from a short baseline see a radial manoeuvre, not a tangential one).
   // `quiet_observable` = false leaves the quiet modes' total share as it
-  // was (see Predict) and reweighs only the other modes among themselves.
+  // was (see Predict) and reweighs only the other modes among themselves;
+  // except a standing mode the camera confirmed (its probability at the last
+  // update with `quiet_observable` at least kConfirmedStandingShare): the
+  // ranges weigh it like any mode, so they can tell a hidden person who keeps
+  // standing from one who walks off, but never above the share the camera
+  // last gave it (the ranges cannot tell standing from walking across the
+  // line of sight; see Predict).
   absl::StatusOr<UpdateResult> UpdateRanges(const std::vector<Eigen::Vector2d>& anchors_O,
                                             const Eigen::VectorXd& ranges,
                                             const Eigen::MatrixXd& R, double gate,
@@ -112,6 +122,8 @@ class ImmFilter {
   std::vector<MotionMode> modes_;
   std::vector<CvFilter> filters_;
   std::vector<double> mu_;
+  // mu_ after the last update with quiet_observable (the camera's view).
+  std::vector<double> camera_mu_;
   Vector4 x_ = Vector4::Zero();
   Matrix4 P_ = Matrix4::Identity();
   // The mix with its range biases, while any is active.

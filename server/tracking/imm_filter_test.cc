@@ -161,6 +161,59 @@ TEST(ImmFilterTest, UnobservableStandingGetsNoInflowAndKeepsItsShare) {
   EXPECT_GT(inflow.mode_probabilities()[2], before);
 }
 
+// Out of view, a standing share the camera confirmed is weighed by the
+// ranges: it holds while they agree with standing and falls when they show
+// a walk (the rule above would keep it), but never rises above the camera's.
+TEST(ImmFilterTest, ConfirmedStandingIsWeighedByTheRangesUpToTheCamerasShare) {
+  const Eigen::Matrix2d R_cam = Eigen::Matrix2d::Identity() * 0.03 * 0.03;
+  const Eigen::Vector2d p0(3.0, 0.2);
+  ImmFilter seen(ThreeModes(), p0, Eigen::Matrix2d::Identity() * 0.01, 0.5);
+  std::mt19937 rng(5);
+  std::normal_distribution<double> n01;
+  for (int k = 0; k < 150; ++k) {  // 10 s standing in view at 15 Hz
+    seen.Predict(1.0 / 15.0);
+    const Eigen::Vector2d z = p0 + 0.03 * Eigen::Vector2d(n01(rng), n01(rng));
+    ASSERT_TRUE(seen.UpdatePosition(z, R_cam, 1e9).ok());
+  }
+  const double cap = seen.mode_probabilities()[2];
+  ASSERT_GT(cap, ImmFilter::kConfirmedStandingShare);
+
+  const std::vector<Eigen::Vector2d> anchors = {{0.0, -0.3}, {0.0, 0.3}};
+  const double sigma = 0.05;
+  const Eigen::MatrixXd R = Eigen::Matrix2d::Identity() * sigma * sigma;
+  // 2 s out of view at 50 Hz, the person at p0 + v t.
+  auto hide = [&](const Eigen::Vector2d& v, double* max_standing) {
+    ImmFilter imm = seen;
+    *max_standing = 0.0;
+    for (int k = 1; k <= 100; ++k) {
+      imm.Predict(0.02, /*quiet_observable=*/false);
+      const Eigen::Vector2d p = p0 + v * (0.02 * k);
+      Eigen::VectorXd z(2);
+      for (int i = 0; i < 2; ++i) z(i) = (p - anchors[i]).norm() + sigma * n01(rng);
+      EXPECT_TRUE(imm.UpdateRanges(anchors, z, R, 1e9, true, RangeOrder::kFirst,
+                                   /*quiet_observable=*/false)
+                      .ok());
+      ExpectSymmetricPsd(imm.P());
+      double sum = 0.0;
+      for (double m : imm.mode_probabilities()) sum += m;
+      EXPECT_NEAR(sum, 1.0, 1e-12);
+      *max_standing = std::max(*max_standing, imm.mode_probabilities()[2]);
+    }
+    return imm;
+  };
+  double max_still = 0.0, max_walk = 0.0;
+  const ImmFilter still = hide(Eigen::Vector2d::Zero(), &max_still);
+  const ImmFilter walked = hide(Eigen::Vector2d(1.0, 0.0), &max_walk);
+  EXPECT_LE(max_still, cap + 1e-12);
+  EXPECT_LE(max_walk, cap + 1e-12);
+  // Kept as it was, the share would only flow out: to cap exp(-2 s / 4 s) =
+  // 0.58 in both (and the walk's estimate would lag 0.40 m).
+  EXPECT_GT(still.mode_probabilities()[2], 0.9 * cap);
+  EXPECT_LT(walked.mode_probabilities()[2], 0.05);
+  // A start from standing to 1 m/s at once: the estimate lags, by tenths.
+  EXPECT_LT((walked.position() - (p0 + Eigen::Vector2d(2.0, 0.0))).norm(), 0.35);
+}
+
 // steady, manoeuvre, smooth (needs the camera), standing.
 std::vector<MotionMode> FourModes() {
   std::vector<MotionMode> modes = kTwoModes;

@@ -281,6 +281,22 @@ absl::StatusOr<CalibrationRun> RunCalibration(const CalibrationInputs& in) {
     written.obstruction.nlos_bias_m = std::max(0.0, run.nlos.mean_m);
     // Floored: a prior of zero width would pin the tracker's bias state.
     written.obstruction.nlos_bias_sigma_m = std::max(kMinNlosBiasSigmaM, run.nlos.episode_sd_m);
+    // A flagged range's sigma is its anchor's sigma_m times inflate_factor:
+    // the factor that gives the measured range-to-range noise.
+    double sigma_sum = 0.0;
+    int sigma_n = 0;
+    for (const models::UwbAnchor& base_anchor : written.anchors) {
+      double sigma = base_anchor.sigma_m;
+      for (const AnchorCalibration& a : run.anchors) {
+        if (a.anchor_id == base_anchor.id && a.fit) sigma = a.fit->sigma_m;
+      }
+      sigma_sum += sigma;
+      ++sigma_n;
+    }
+    if (sigma_n > 0 && sigma_sum > 0.0 && run.nlos.noise_sd_m > 0.0) {
+      run.nlos_inflate_factor = std::max(1.0, run.nlos.noise_sd_m / (sigma_sum / sigma_n));
+      written.obstruction.inflate_factor = run.nlos_inflate_factor;
+    }
   }
 
   std::vector<std::string> comment = {
@@ -304,8 +320,9 @@ absl::StatusOr<CalibrationRun> RunCalibration(const CalibrationInputs& in) {
     comment.push_back(absl::StrFormat(
         "obstruction.nlos_bias_m: the mean excess of %d flagged ranges of the recordings over "
         "their offset model (sd %.3f m); nlos_bias_sigma_m: its spread from episode to episode, "
-        "the sd less the range-to-range noise (%.3f m).",
-        run.nlos.n, run.nlos.sd_m, run.nlos.noise_sd_m));
+        "the sd less the range-to-range noise (%.3f m); inflate_factor: that noise over the "
+        "anchors' mean sigma_m (%.2f).",
+        run.nlos.n, run.nlos.sd_m, run.nlos.noise_sd_m, run.nlos_inflate_factor));
   } else {
     comment.push_back(absl::StrFormat(
         "obstruction.nlos_bias_m: as configured (%d flagged ranges with truth, fewer than %d).",
@@ -643,9 +660,13 @@ std::string CalibrationMarkdown(const CalibrationRun& run, const std::string& co
                                "to the next (successive differences) and %.1f cm stays for an "
                                "episode: written as `obstruction.nlos_bias_sigma_m`, the prior "
                                "of the tracker's range bias state ([decisions/0016](decisions/"
-                               "0016-range-bias-states.md)).\n\n",
+                               "0016-range-bias-states.md)). The noise is %.2f times the "
+                               "anchors' mean sigma_m: written as `obstruction.inflate_factor` "
+                               "([decisions/0017](decisions/0017-hidden-standing-and-"
+                               "obstruction-noise.md)).\n\n",
                                run.nlos.n, 100.0 * run.nlos.mean_m, 100.0 * run.nlos.sd_m,
-                               100.0 * run.nlos.noise_sd_m, 100.0 * run.nlos.episode_sd_m));
+                               100.0 * run.nlos.noise_sd_m, 100.0 * run.nlos.episode_sd_m,
+                               run.nlos_inflate_factor));
     } else {
       absl::StrAppend(&md, absl::StrFormat("%d flagged ranges with truth, fewer than the %d that "
                                            "`obstruction.nlos_bias_m` is measured from: left as "

@@ -81,6 +81,9 @@ struct CalibrationRun {
   // nlos_bias_m when there are at least kMinNlosSamples.
   NlosExcess nlos;
   bool nlos_written = false;
+  // With nlos_written: the flagged noise over the anchors' mean sigma_m as
+  // written (at least 1), written as obstruction.inflate_factor.
+  double nlos_inflate_factor = 0.0;
   std::string yaml;
 };
 

@@ -320,6 +320,9 @@ TEST(CalibrationTest, RecoversTheSimulatorsOffsetsFromARecording) {
   EXPECT_FALSE(parsed->uwb.anchors[0].offset.empty());
   EXPECT_NEAR(parsed->uwb.obstruction.nlos_bias_m, run->nlos.mean_m, 1e-6);
   EXPECT_NEAR(parsed->uwb.obstruction.nlos_bias_sigma_m, run->nlos.episode_sd_m, 1e-6);
+  // The noise over the fitted sigma_m (0.05 m): the simulator's factor of 3.
+  EXPECT_NEAR(run->nlos_inflate_factor, 3.0, 0.35);
+  EXPECT_NEAR(parsed->uwb.obstruction.inflate_factor, run->nlos_inflate_factor, 1e-6);
   EXPECT_THAT(CalibrationMarkdown(*run, "tether calibrate uwb"), HasSubstr("## Recordings"));
   std::remove(path.c_str());
 }

@@ -8,6 +8,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
+#include "server/models/uwb.h"
 
 namespace tether::uwb_analysis {
 namespace {
@@ -446,8 +447,9 @@ std::string ObstructionMarkdown(const ObstructionDataset& data, const Obstructio
       " m more error than LOS on average; the accepted ranges' RMS error with the recommended gap "
       "test is ",
       M3(gap.on_all.accepted.rms), " m against ", M3(rep.no_rule.accepted.rms),
-      " m with no test. Under the default `inflate` policy a flagged range keeps a fourfold "
-      "sigma, so a false alarm costs weight, not the range.\n\n");
+      " m with no test. Under the default `inflate` policy a flagged range keeps its sigma times "
+      "`inflate_factor` (", models::ObstructionRule().inflate_factor,
+      " by default), so a false alarm costs weight, not the range.\n\n");
 
   // ---- Caveats.
   absl::StrAppend(
