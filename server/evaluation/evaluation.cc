@@ -1,6 +1,7 @@
 #include "server/evaluation/evaluation.h"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <memory>
 #include <utility>
@@ -1280,18 +1281,21 @@ std::string MarkdownReport(const std::vector<ScenarioResult>& results, const std
                   "(ranges / closed form) | 95 % coverage in [0.93, 0.97] | no switch to a "
                   "bystander | reacquisition within 1 s |\n");
   absl::StrAppend(&md, "|---|---|---|---|---|---|\n");
-  int pass = 0, fail = 0;
-  auto tally = [&](const std::optional<bool>& b) {
-    if (b) (*b ? pass : fail) += 1;
+  // Tallied apart: the targets are the default tracker's (range update) and
+  // the per-frame fusion's; the closed-form variant is there for the
+  // comparison the issue asks for.
+  std::array<int, 2> pass = {0, 0}, fail = {0, 0};
+  auto tally = [&](int v, const std::optional<bool>& b) {
+    if (b) (*b ? pass[v] : fail[v]) += 1;
   };
   for (const ScenarioResult& r : results) {
     const Targets& t = r.targets;
-    tally(t.fusion_beats_sensors);
+    tally(0, t.fusion_beats_sensors);
     for (int v = 0; v < 2; ++v) {
-      tally(t.tracker_vs_fusion[v]);
-      tally(t.coverage[v]);
-      tally(t.no_bystander_switch[v]);
-      tally(t.reacquisition[v]);
+      tally(v, t.tracker_vs_fusion[v]);
+      tally(v, t.coverage[v]);
+      tally(v, t.no_bystander_switch[v]);
+      tally(v, t.reacquisition[v]);
     }
     auto both = [](const std::array<std::optional<bool>, 2>& b) {
       return absl::StrCat(Verdict(b[0]), " / ", Verdict(b[1]));
@@ -1300,8 +1304,10 @@ std::string MarkdownReport(const std::vector<ScenarioResult>& results, const std
                     both(t.tracker_vs_fusion), " | ", both(t.coverage), " | ",
                     both(t.no_bystander_switch), " | ", both(t.reacquisition), " |\n");
   }
-  absl::StrAppend(&md, "\n", pass, " of ", pass + fail,
-                  " applicable checks pass (each tracker variant counted separately).\n");
+  absl::StrAppend(&md, "\nThe per-frame fusion and the tracker with the range update (the default): ",
+                  pass[0], " of ", pass[0] + fail[0],
+                  " applicable checks pass. The closed-form variant, kept for the comparison: ",
+                  pass[1], " of ", pass[1] + fail[1], ".\n");
 
   // ---- Variant comparison, from the numbers.
   if (!results.empty()) {
