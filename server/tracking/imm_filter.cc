@@ -140,7 +140,7 @@ absl::StatusOr<UpdateResult> ImmFilter::UpdateModes(UpdateFn update, bool reweig
     // Out of the camera's view, a standing share the camera confirmed is
     // weighed on its own likelihood and capped below (see UpdateRanges).
     bool standing_confirmed = false;
-    if (!quiet_observable) {
+    if (!quiet_observable && camera_mu_.size() == n) {
       double confirmed = 0.0;
       for (size_t j = 0; j < n; ++j) {
         if (modes_[j].standing) confirmed += camera_mu_[j];
