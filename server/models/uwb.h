@@ -66,7 +66,7 @@ struct ObstructionRule {
   std::optional<double> min_first_path_power_dbm;     // flag if fp < this
   std::optional<double> max_cir_rise_time_ns;         // flag if rise time > this
   ObstructionPolicy policy = ObstructionPolicy::kInflate;
-  // 3: the built-in simulator's flagged range noise, 0.153 m = 3.06 x 0.05 m,
+  // 3: the built-in simulator's flagged range noise, 0.153 m = 3.05 x the fitted 0.050 m,
   // as `tether calibrate uwb --recording` measures it (decisions/0017).
   double inflate_factor = 3.0;
   // Under kInflate, the mean excess subtracted from a flagged range [m]: with

@@ -639,9 +639,10 @@ std::string CalibrationMarkdown(const CalibrationRun& run, const std::string& co
                     "obstruction rule flags are left out of the offset fit and give "
                     "`obstruction.nlos_bias_m`, their mean excess over it, and "
                     "`obstruction.nlos_bias_sigma_m`, its spread from one obstruction episode to "
-                    "the next (the spread less the range-to-range noise). `calibration_test` "
-                    "recovers the simulator's built-in offsets this way to 1 cm, its flagged "
-                    "noise (0.15 m) to 0.3 cm.\n\n");
+                    "the next (the spread less the range-to-range noise), and "
+                    "`obstruction.inflate_factor`, that noise over the anchors' mean sigma_m. "
+                    "`calibration_test` recovers the simulator's built-in offsets this way to "
+                    "1 cm, its flagged noise (0.15 m) to 0.3 cm and its factor of 3 as 3.05.\n\n");
   } else {
     absl::StrAppend(&md, "## Recordings\n\n",
                     "| recording | source | UWB cycles | ranges | used (LOS, with truth) | flagged "
