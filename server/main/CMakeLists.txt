@@ -14,9 +14,10 @@ find_program(TETHER_PYTHON3 python3 PATHS /usr/bin NO_DEFAULT_PATH)
 if(TETHER_PYTHON3)
   add_test(NAME tether_evaluate_seeds
     COMMAND ${TETHER_PYTHON3} ${PROJECT_SOURCE_DIR}/tools/evaluation/seeds.py
-            --tether $<TARGET_FILE:tether> --seeds 2 --scenario behind)
+            --tether $<TARGET_FILE:tether> --seeds 2 --scenario behind --oracle_scale)
   set_tests_properties(tether_evaluate_seeds PROPERTIES
-    PASS_REGULAR_EXPRESSION "behind .*in band [0-2]/2, RMSE > 0.5 m: 0")
+    PASS_REGULAR_EXPRESSION "behind .*in band [0-2]/2, pooled 0[.][0-9]+, RMSE > 0.5 m: 0.*behind +x[0-9.]+ +0[.][0-9]+-[01][.][0-9]+ +in band [0-2]/2"
+    FAIL_REGULAR_EXPRESSION "Traceback")
 endif()
 
 # `tetherd`: the service.
