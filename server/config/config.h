@@ -181,6 +181,11 @@ struct TrackingConfig {
   bool imm_standing = true;
   double imm_standing_position_psd = 1e-4;
   double imm_standing_sojourn_s = 4.0;
+  // > 0: the standing sojourn is learnt from the person (tracking::MotionMode::
+  // sojourn_prior_episodes): imm_standing_sojourn_s is the prior mean, worth
+  // this many standing episodes. 0 = fixed (the default: decisions/0018 has
+  // the figures for 0.5-4).
+  double imm_standing_sojourn_prior_episodes = 0.0;
   // Without the camera (its last detection of the track older than
   // camera_fresh), UWB range updates do not reweigh the IMM's modes: a short
   // baseline sees only radial motion, so a tangential turn would look like

@@ -730,6 +730,7 @@ tracking:
   imm_standing: false
   imm_standing_position_psd: 0.0004
   imm_standing_sojourn_s: 6
+  imm_standing_sojourn_prior_episodes: 2
   imm_smooth: false
   imm_smooth_accel_psd: 0.002
   imm_smooth_sojourn_s: 3
@@ -750,6 +751,8 @@ identity:
   EXPECT_FALSE(c->tracking.imm_standing);
   EXPECT_DOUBLE_EQ(c->tracking.imm_standing_position_psd, 0.0004);
   EXPECT_DOUBLE_EQ(c->tracking.imm_standing_sojourn_s, 6.0);
+  EXPECT_DOUBLE_EQ(c->tracking.imm_standing_sojourn_prior_episodes, 2.0);
+  EXPECT_DOUBLE_EQ(DefaultConfig().tracking.imm_standing_sojourn_prior_episodes, 0.0);
   EXPECT_FALSE(c->tracking.imm_smooth);
   EXPECT_DOUBLE_EQ(c->tracking.imm_smooth_accel_psd, 0.002);
   EXPECT_DOUBLE_EQ(c->tracking.imm_smooth_sojourn_s, 3.0);
@@ -761,6 +764,9 @@ identity:
               ElementsAre(Problem(1, 34, "tracking.imm_smooth_accel_psd", "must be > 0")));
   EXPECT_THAT(Problems("tracking: {imm_standing_position_psd: 0}\n"),
               ElementsAre(Problem(1, 39, "tracking.imm_standing_position_psd", "must be > 0")));
+  EXPECT_THAT(Problems("tracking: {imm_standing_sojourn_prior_episodes: -1}\n"),
+              ElementsAre(Problem(1, 49, "tracking.imm_standing_sojourn_prior_episodes",
+                                  "must be >= 0")));
   EXPECT_THAT(Problems("simulator: {body_sway: maybe}\n"),
               ElementsAre(Problem(1, 24, "simulator.body_sway", "expected true or false")));
   EXPECT_DOUBLE_EQ(c->identity.face_threshold, 0.4);

@@ -1498,7 +1498,13 @@ coverage at the edge of its band, moves with the seed. `tools/evaluation/seeds.p
 --seeds 12` runs this over seeds 1-12 and counts, per scenario, the seeds
 with the coverage in the band, those with a track on the mirror side
 (decisions/0011 has its figures) and the identity switches summed over the
-seeds (decisions/0013 has the figures for `default` and `crossing`).
+seeds (decisions/0013 has the figures for `default` and `crossing`), and
+gives the coverage pooled over all the seeds' outputs. One 60 s run's
+coverage spreads by itself (its errors are correlated in time): with
+`--oracle_scale` it also scales each scenario's covariances by the one
+factor that makes the pooled coverage exactly 0.95 and counts the seeds then
+in the band, which is what a covariance of the right size on average would
+score per seed (decisions/0018 has the figures: 73 of 84, not 84).
 )md");
   return md;
 }

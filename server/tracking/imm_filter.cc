@@ -69,9 +69,9 @@ void ImmFilter::Predict(double dt_s, bool quiet_observable) {
         if (j == i || (modes_[i].quiet() && modes_[j].quiet())) continue;
         if (quiet_observable || !modes_[j].quiet()) targets.push_back(j);
       }
-      double leave = modes_[i].mean_sojourn_s > 0.0 && !targets.empty()
-                         ? 1.0 - std::exp(-dt_s / modes_[i].mean_sojourn_s)
-                         : 0.0;
+      const double sojourn = sojourn_s(i);
+      double leave =
+          sojourn > 0.0 && !targets.empty() ? 1.0 - std::exp(-dt_s / sojourn) : 0.0;
       // A walking mode that only the camera can confirm does not outlast it.
       if (!quiet_observable && modes_[i].needs_camera && !targets.empty()) leave = 1.0;
       pi[i][i] = 1.0 - leave;
@@ -108,6 +108,7 @@ void ImmFilter::Predict(double dt_s, bool quiet_observable) {
     filters_ = std::move(mixed);
     mu_ = c;
   }
+  if (in_standing_episode_ && dt_s > 0.0) standing_exposure_s_ += dt_s;
   for (size_t j = 0; j < n; ++j) {
     if (modes_[j].standing) {
       filters_[j].PredictStanding(dt_s, modes_[j].standing_position_psd);
@@ -140,14 +141,14 @@ absl::StatusOr<UpdateResult> ImmFilter::UpdateModes(UpdateFn update, bool reweig
     // Out of the camera's view, a standing share the camera confirmed is
     // weighed on its own likelihood and capped below (see UpdateRanges).
     bool standing_confirmed = false;
-    if (!quiet_observable && camera_mu_.size() == n) {
-      double confirmed = 0.0;
-      for (size_t j = 0; j < n; ++j) {
-        if (modes_[j].standing) confirmed += camera_mu_[j];
-      }
-      standing_confirmed = confirmed >= kConfirmedStandingShare;
-    }
     if (!quiet_observable) {
+      if (camera_mu_.size() == n) {
+        double confirmed = 0.0;
+        for (size_t j = 0; j < n; ++j) {
+          if (modes_[j].standing) confirmed += camera_mu_[j];
+        }
+        standing_confirmed = confirmed >= kConfirmedStandingShare;
+      }
       // The other quiet modes keep their share: each weighed by the other
       // modes' mean likelihood.
       const double top_w = *std::max_element(weigh.begin(), weigh.end());
@@ -195,6 +196,18 @@ absl::StatusOr<UpdateResult> ImmFilter::UpdateModes(UpdateFn update, bool reweig
     }
   }
   if (quiet_observable) camera_mu_ = mu_;
+  if (n > 1 && reweigh) {
+    double standing = 0.0;
+    for (size_t j = 0; j < n; ++j) {
+      if (modes_[j].standing) standing += mu_[j];
+    }
+    if (!in_standing_episode_ && standing >= kStandingEpisodeStart) {
+      in_standing_episode_ = true;
+    } else if (in_standing_episode_ && standing < kStandingEpisodeEnd) {
+      in_standing_episode_ = false;
+      ++standing_episodes_ended_;
+    }
+  }
   Combine();
   UpdateResult result;
   result.applied = true;
@@ -280,6 +293,13 @@ void ImmFilter::EndRangeBias(int anchor) {
 
 unsigned ImmFilter::active_biases() const {
   return filters_.empty() ? 0u : filters_[0].active_biases();
+}
+
+double ImmFilter::sojourn_s(size_t j) const {
+  const MotionMode& m = modes_[j];
+  if (!m.standing || !(m.sojourn_prior_episodes > 0.0)) return m.mean_sojourn_s;
+  return (m.sojourn_prior_episodes * m.mean_sojourn_s + standing_exposure_s_) /
+         (m.sojourn_prior_episodes + static_cast<double>(standing_episodes_ended_));
 }
 
 ImmFilter ImmFilter::Reflected(const Eigen::Vector2d& point, const Eigen::Vector2d& normal) const {

@@ -26,6 +26,12 @@ struct MotionMode {
   // a random walk of density standing_position_psd [m^2/s]; accel_psd unused.
   bool standing = false;
   double standing_position_psd = 0.0;
+  // A standing mode whose sojourn is learnt from the person (> 0): the
+  // hazard of starting to walk, 1 / sojourn, has a gamma prior worth this
+  // many standing episodes of mean_sojourn_s, updated with the episodes the
+  // filter has seen end and the time it has seen the person stand
+  // (ImmFilter::standing_sojourn_s). 0 = mean_sojourn_s, fixed.
+  double sojourn_prior_episodes = 0.0;
   // A quiet mode (every standing one, and a walking one with so small a
   // density that two ranges cannot tell it from walking across the line of
   // sight): only the camera can confirm it (see Predict's quiet_observable).
@@ -113,6 +119,23 @@ class ImmFilter {
   Eigen::Matrix2d velocity_cov() const { return P_.bottomRightCorner<2, 2>(); }
   const std::vector<double>& mode_probabilities() const { return mu_; }
 
+  // The standing episodes the filter has seen (MotionMode::
+  // sojourn_prior_episodes): one starts when the standing modes' share
+  // reaches kStandingEpisodeStart and ends (is counted) when it falls below
+  // kStandingEpisodeEnd, on updates that reweigh the modes; its time counts
+  // as exposure from start to end. The learnt sojourn of standing mode j is
+  // the posterior mean of 1 / hazard:
+  //   (prior_episodes * mean_sojourn_s + exposure_s) / (prior_episodes + ended)
+  // so a person who has stood long (now or before) is expected to go on
+  // standing longer, one who stops briefly to walk on soon.
+  static constexpr double kStandingEpisodeStart = 0.7;
+  static constexpr double kStandingEpisodeEnd = 0.3;
+  int standing_episodes_ended() const { return standing_episodes_ended_; }
+  double standing_exposure_s() const { return standing_exposure_s_; }
+  bool in_standing_episode() const { return in_standing_episode_; }
+  // The mean sojourn Predict uses for mode j (its fixed one unless learnt).
+  double sojourn_s(size_t j) const;
+
  private:
   template <typename UpdateFn>
   absl::StatusOr<UpdateResult> UpdateModes(UpdateFn update, bool reweigh = true,
@@ -124,6 +147,10 @@ class ImmFilter {
   std::vector<double> mu_;
   // mu_ after the last update with quiet_observable (the camera's view).
   std::vector<double> camera_mu_;
+  // Standing episodes (see standing_sojourn_s).
+  bool in_standing_episode_ = false;
+  int standing_episodes_ended_ = 0;
+  double standing_exposure_s_ = 0.0;
   Vector4 x_ = Vector4::Zero();
   Matrix4 P_ = Matrix4::Identity();
   // The mix with its range biases, while any is active.

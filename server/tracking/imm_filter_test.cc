@@ -270,6 +270,66 @@ TEST(ImmFilterTest, QuietModesSwitchOnlyThroughTheWalkingOnesAndTheSmoothOneNeed
   EXPECT_EQ(unseen.mode_probabilities()[2], 0.0);
 }
 
+// A person who stands `stand_s` at a time between 2 s walks (1 m/s, back and
+// forth across the view), seen by the camera at 15 Hz, five times over.
+ImmFilter StopAndGo(double stand_s, double prior_episodes, double* standing_share_last_stop) {
+  std::vector<MotionMode> modes = ThreeModes();
+  modes[2].sojourn_prior_episodes = prior_episodes;
+  ImmFilter imm(modes, {3.0, 0.0}, Eigen::Matrix2d::Identity() * 0.01, 0.5);
+  std::mt19937 rng(8);
+  std::normal_distribution<double> n01;
+  const double dt = 1.0 / 15.0;
+  const Eigen::Matrix2d R = Eigen::Matrix2d::Identity() * 0.03 * 0.03;
+  Eigen::Vector2d p(3.0, 0.0);
+  double share_sum = 0.0;
+  int share_n = 0;
+  for (int cycle = 0; cycle < 5; ++cycle) {
+    const Eigen::Vector2d v(0.0, cycle % 2 == 0 ? 1.0 : -1.0);
+    const int stand_steps = static_cast<int>(std::lround(stand_s / dt));
+    for (int k = 0; k < 30 + stand_steps; ++k) {
+      if (k < 30) p += v * dt;
+      imm.Predict(dt);
+      const Eigen::Vector2d z = p + Eigen::Vector2d(0.03 * n01(rng), 0.03 * n01(rng));
+      EXPECT_TRUE(imm.UpdatePosition(z, R, 1e9).ok());
+      ExpectSymmetricPsd(imm.P());
+      if (cycle == 4 && k >= 30 + stand_steps / 2) {
+        share_sum += imm.mode_probabilities()[2];
+        ++share_n;
+      }
+    }
+  }
+  *standing_share_last_stop = share_sum / share_n;
+  return imm;
+}
+
+// The standing sojourn learnt from the person: each stop is one episode (its
+// end counted when the walk starts), its time the exposure, and the sojourn
+// is the gamma posterior's mean of 1 / hazard. A long-stander is expected to
+// stand longer (less weight on the walking modes while standing), one who
+// stops briefly shorter; with no prior weight the sojourn stays fixed.
+TEST(ImmFilterTest, StandingSojournIsLearntFromThePersonsStops) {
+  double share_long = 0.0, share_brief = 0.0, share_fixed = 0.0;
+  const ImmFilter long_stops = StopAndGo(10.0, 2.0, &share_long);
+  // Four stops ended (the fifth is going on), each seen for about its 10 s.
+  EXPECT_EQ(long_stops.standing_episodes_ended(), 4);
+  EXPECT_TRUE(long_stops.in_standing_episode());
+  EXPECT_NEAR(long_stops.standing_exposure_s(), 50.0, 5.0);
+  const double expected = (2.0 * 4.0 + long_stops.standing_exposure_s()) / (2.0 + 4.0);
+  EXPECT_NEAR(long_stops.sojourn_s(2), expected, 1e-9);
+  EXPECT_GT(long_stops.sojourn_s(2), 7.0);
+  EXPECT_EQ(long_stops.sojourn_s(0), 4.0);  // walking modes keep theirs
+
+  const ImmFilter brief_stops = StopAndGo(2.0, 2.0, &share_brief);
+  EXPECT_EQ(brief_stops.standing_episodes_ended(), 4);
+  EXPECT_LT(brief_stops.sojourn_s(2), 3.5);
+
+  const ImmFilter fixed = StopAndGo(10.0, 0.0, &share_fixed);
+  EXPECT_EQ(fixed.sojourn_s(2), 4.0);
+  // The long-stander's standing share in the last stop is higher with the
+  // learnt sojourn: less outflow into the walking modes.
+  EXPECT_GT(share_long, share_fixed);
+}
+
 // A person starts to walk while the standing mode holds the weight: a
 // walking mode explains the fixes far better than the mix, and
 // BestModePositionNis, the smallest of the modes' and the mix's NIS, says so.

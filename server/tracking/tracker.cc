@@ -260,6 +260,7 @@ static std::vector<MotionMode> MotionModes(const config::TrackingConfig& c) {
   if (c.imm_standing) {
     MotionMode standing;
     standing.mean_sojourn_s = c.imm_standing_sojourn_s;
+    standing.sojourn_prior_episodes = c.imm_standing_sojourn_prior_episodes;
     standing.standing = true;
     standing.standing_position_psd = c.imm_standing_position_psd;
     modes.push_back(standing);
