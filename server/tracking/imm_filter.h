@@ -30,7 +30,7 @@ struct MotionMode {
   // hazard of starting to walk, 1 / sojourn, has a gamma prior worth this
   // many standing episodes of mean_sojourn_s, updated with the episodes the
   // filter has seen end and the time it has seen the person stand
-  // (ImmFilter::standing_sojourn_s). 0 = mean_sojourn_s, fixed.
+  // (ImmFilter::sojourn_s). 0 = mean_sojourn_s, fixed.
   double sojourn_prior_episodes = 0.0;
   // A quiet mode (every standing one, and a walking one with so small a
   // density that two ranges cannot tell it from walking across the line of
@@ -147,7 +147,7 @@ class ImmFilter {
   std::vector<double> mu_;
   // mu_ after the last update with quiet_observable (the camera's view).
   std::vector<double> camera_mu_;
-  // Standing episodes (see standing_sojourn_s).
+  // Standing episodes (see sojourn_s).
   bool in_standing_episode_ = false;
   int standing_episodes_ended_ = 0;
   double standing_exposure_s_ = 0.0;

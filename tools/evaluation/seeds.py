@@ -23,8 +23,8 @@ what a covariance of the right size on average would score per seed.
 """
 
 import argparse
-import json
 import csv
+import json
 import os
 import subprocess
 import sys
