@@ -142,13 +142,8 @@ absl::StatusOr<UpdateResult> ImmFilter::UpdateModes(UpdateFn update, bool reweig
     // weighed on its own likelihood and capped below (see UpdateRanges).
     bool standing_confirmed = false;
     if (!quiet_observable) {
-      if (camera_mu_.size() == n) {
-        double confirmed = 0.0;
-        for (size_t j = 0; j < n; ++j) {
-          if (modes_[j].standing) confirmed += camera_mu_[j];
-        }
-        standing_confirmed = confirmed >= kConfirmedStandingShare;
-      }
+      standing_confirmed =
+          camera_mu_.size() == n && StandingShare(camera_mu_) >= kConfirmedStandingShare;
       // The other quiet modes keep their share: each weighed by the other
       // modes' mean likelihood.
       const double top_w = *std::max_element(weigh.begin(), weigh.end());
@@ -197,10 +192,7 @@ absl::StatusOr<UpdateResult> ImmFilter::UpdateModes(UpdateFn update, bool reweig
   }
   if (quiet_observable) camera_mu_ = mu_;
   if (n > 1 && reweigh) {
-    double standing = 0.0;
-    for (size_t j = 0; j < n; ++j) {
-      if (modes_[j].standing) standing += mu_[j];
-    }
+    const double standing = StandingShare(mu_);
     if (!in_standing_episode_ && standing >= kStandingEpisodeStart) {
       in_standing_episode_ = true;
     } else if (in_standing_episode_ && standing < kStandingEpisodeEnd) {
@@ -293,6 +285,14 @@ void ImmFilter::EndRangeBias(int anchor) {
 
 unsigned ImmFilter::active_biases() const {
   return filters_.empty() ? 0u : filters_[0].active_biases();
+}
+
+double ImmFilter::StandingShare(const std::vector<double>& mu) const {
+  double share = 0.0;
+  for (size_t j = 0; j < modes_.size() && j < mu.size(); ++j) {
+    if (modes_[j].standing) share += mu[j];
+  }
+  return share;
 }
 
 double ImmFilter::sojourn_s(size_t j) const {

@@ -141,6 +141,8 @@ class ImmFilter {
   absl::StatusOr<UpdateResult> UpdateModes(UpdateFn update, bool reweigh = true,
                                            bool quiet_observable = true);
   void Combine();
+  // The standing modes' total in `mu` (mode probabilities in modes_' order).
+  double StandingShare(const std::vector<double>& mu) const;
 
   std::vector<MotionMode> modes_;
   std::vector<CvFilter> filters_;
