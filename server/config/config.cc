@@ -871,6 +871,8 @@ void ReadRoot(Context& ctx, const YAML::Node& root, TetherConfig* out) {
                {"imm_standing_sojourn_s", Number(ctx, &t.imm_standing_sojourn_s, Range::Positive())},
                {"imm_standing_sojourn_prior_episodes",
                 Number(ctx, &t.imm_standing_sojourn_prior_episodes, Range::NonNegative())},
+               {"imm_standing_reentered_out_of_view",
+                Boolean(ctx, &t.imm_standing_reentered_out_of_view)},
                {"range_update_second_order", Boolean(ctx, &t.range_update_second_order)},
                {"range_bias_states", Boolean(ctx, &t.range_bias_states)},
                {"range_bias_psd", Number(ctx, &t.range_bias_psd, Range::NonNegative())},

@@ -186,6 +186,11 @@ struct TrackingConfig {
   // this many standing episodes. 0 = fixed (the default: decisions/0018 has
   // the figures for 0.5-4).
   double imm_standing_sojourn_prior_episodes = 0.0;
+  // Out of the camera's view, a person it last saw standing may stop again
+  // after starting to walk: the walking modes switch back into the standing
+  // mode at their usual rates (tracking::MotionMode::reentered_out_of_view).
+  // false = no switching into it out of view (decisions/0019).
+  bool imm_standing_reentered_out_of_view = true;
   // Without the camera (its last detection of the track older than
   // camera_fresh), UWB range updates do not reweigh the IMM's modes: a short
   // baseline sees only radial motion, so a tangential turn would look like

@@ -731,6 +731,7 @@ tracking:
   imm_standing_position_psd: 0.0004
   imm_standing_sojourn_s: 6
   imm_standing_sojourn_prior_episodes: 2
+  imm_standing_reentered_out_of_view: false
   imm_smooth: false
   imm_smooth_accel_psd: 0.002
   imm_smooth_sojourn_s: 3
@@ -753,6 +754,8 @@ identity:
   EXPECT_DOUBLE_EQ(c->tracking.imm_standing_sojourn_s, 6.0);
   EXPECT_DOUBLE_EQ(c->tracking.imm_standing_sojourn_prior_episodes, 2.0);
   EXPECT_DOUBLE_EQ(DefaultConfig().tracking.imm_standing_sojourn_prior_episodes, 0.0);
+  EXPECT_FALSE(c->tracking.imm_standing_reentered_out_of_view);
+  EXPECT_TRUE(DefaultConfig().tracking.imm_standing_reentered_out_of_view);
   EXPECT_FALSE(c->tracking.imm_smooth);
   EXPECT_DOUBLE_EQ(c->tracking.imm_smooth_accel_psd, 0.002);
   EXPECT_DOUBLE_EQ(c->tracking.imm_smooth_sojourn_s, 3.0);

@@ -61,13 +61,17 @@ void ImmFilter::Predict(double dt_s, bool quiet_observable) {
     // spread evenly over the other modes (the other moving ones only when
     // the quiet ones are not observable).
     std::vector<std::vector<double>> pi(n, std::vector<double>(n, 0.0));
+    const bool confirmed = !quiet_observable && CameraConfirmedStanding();
     for (size_t i = 0; i < n; ++i) {
       std::vector<size_t> targets;
       for (size_t j = 0; j < n; ++j) {
         // No switch between two quiet modes: a person standing starts to
         // walk, and one walking smoothly changes pace, before the other.
         if (j == i || (modes_[i].quiet() && modes_[j].quiet())) continue;
-        if (quiet_observable || !modes_[j].quiet()) targets.push_back(j);
+        if (quiet_observable || !modes_[j].quiet() ||
+            (confirmed && modes_[j].standing && modes_[j].reentered_out_of_view)) {
+          targets.push_back(j);
+        }
       }
       const double sojourn = sojourn_s(i);
       double leave =
@@ -142,8 +146,7 @@ absl::StatusOr<UpdateResult> ImmFilter::UpdateModes(UpdateFn update, bool reweig
     // weighed on its own likelihood and capped below (see UpdateRanges).
     bool standing_confirmed = false;
     if (!quiet_observable) {
-      standing_confirmed =
-          camera_mu_.size() == n && StandingShare(camera_mu_) >= kConfirmedStandingShare;
+      standing_confirmed = CameraConfirmedStanding();
       // The other quiet modes keep their share: each weighed by the other
       // modes' mean likelihood.
       const double top_w = *std::max_element(weigh.begin(), weigh.end());
@@ -293,6 +296,10 @@ double ImmFilter::StandingShare(const std::vector<double>& mu) const {
     if (modes_[j].standing) share += mu[j];
   }
   return share;
+}
+
+bool ImmFilter::CameraConfirmedStanding() const {
+  return camera_mu_.size() == modes_.size() && StandingShare(camera_mu_) >= kConfirmedStandingShare;
 }
 
 double ImmFilter::sojourn_s(size_t j) const {

@@ -32,6 +32,13 @@ struct MotionMode {
   // filter has seen end and the time it has seen the person stand
   // (ImmFilter::sojourn_s). 0 = mean_sojourn_s, fixed.
   double sojourn_prior_episodes = 0.0;
+  // A standing mode the walking modes switch back into out of the camera's
+  // view (Predict with quiet_observable false) while the camera's last view
+  // confirmed standing (kConfirmedStandingShare): a person seen standing who
+  // may have started to walk behind an obstacle may as well have stopped
+  // again. false = no switching into it there (what Predict says of every
+  // quiet mode).
+  bool reentered_out_of_view = false;
   // A quiet mode (every standing one, and a walking one with so small a
   // density that two ranges cannot tell it from walking across the line of
   // sight): only the camera can confirm it (see Predict's quiet_observable).
@@ -51,7 +58,9 @@ class ImmFilter {
             double velocity_sigma_mps);
 
   // `quiet_observable` = false: no switching into quiet modes over dt
-  // (MotionMode::quiet(); their probability can only flow out). For a track
+  // (MotionMode::quiet(); their probability can only flow out), except into
+  // a standing mode marked reentered_out_of_view while the camera's last
+  // view confirmed standing (kConfirmedStandingShare). For a track
   // the camera does not see: two ranges from a short baseline cannot tell a
   // person standing, or walking a smooth line, from one walking across the
   // line of sight, so a walker last seen walking must not fade into a quiet
@@ -143,6 +152,8 @@ class ImmFilter {
   void Combine();
   // The standing modes' total in `mu` (mode probabilities in modes_' order).
   double StandingShare(const std::vector<double>& mu) const;
+  // Whether the camera's last view (camera_mu_) confirmed standing.
+  bool CameraConfirmedStanding() const;
 
   std::vector<MotionMode> modes_;
   std::vector<CvFilter> filters_;

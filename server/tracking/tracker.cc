@@ -263,6 +263,7 @@ static std::vector<MotionMode> MotionModes(const config::TrackingConfig& c) {
     standing.sojourn_prior_episodes = c.imm_standing_sojourn_prior_episodes;
     standing.standing = true;
     standing.standing_position_psd = c.imm_standing_position_psd;
+    standing.reentered_out_of_view = c.imm_standing_reentered_out_of_view;
     modes.push_back(standing);
   }
   return modes;
