@@ -1484,7 +1484,11 @@ RMSE per axis is `sqrt(mean(e_x^2))`, `sqrt(mean(e_y^2))`; the total is
   output's `TargetState`, and per axis of R the mean of e_x^2 / P_xx and
   e_y^2 / P_yy. `tether evaluate --trace FILE` writes the rows behind every
   figure (one per scored output and estimator: state, truth, error,
-  covariance, NEES) for a closer look.
+  covariance, NEES) for a closer look; `tools/evaluation/trace_split.py`
+  splits those rows by state and by the operator's motion (still, starting,
+  walking, stopping) with the coverage, NEES and e^2 / P along and across the
+  line of sight of each group (decisions/0019 has the figures over seeds
+  1-12).
 
 **Variants.** `ranges`: the tracker's UWB update is a second-order EKF
 update on the two ranges (the range's bend across the line of sight in its

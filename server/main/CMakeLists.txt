@@ -18,6 +18,10 @@ if(TETHER_PYTHON3)
   set_tests_properties(tether_evaluate_seeds PROPERTIES
     PASS_REGULAR_EXPRESSION "behind .*in band [0-2]/2, pooled 0[.][0-9]+, RMSE > 0.5 m: 0.*behind +x[0-9.]+ +0[.][0-9]+-[01][.][0-9]+ +in band [0-2]/2"
     FAIL_REGULAR_EXPRESSION "Traceback")
+  # The split of a trace by state and motion (tools/evaluation/trace_split.py).
+  add_test(NAME tether_trace_split
+    COMMAND ${TETHER_PYTHON3} ${PROJECT_SOURCE_DIR}/tools/evaluation/trace_split_test.py
+            --tether $<TARGET_FILE:tether>)
 endif()
 
 # `tetherd`: the service.
