@@ -113,6 +113,14 @@ def Summarise(rows, total):
     }
 
 
+def Row(scenario, state, motion, s):
+    return (f"{scenario:14s} {state:12s} {motion:9s} {s['n']:6d} {s['share']:6.3f} "
+            f"{s['coverage95']:6.3f} {s['nees_mean']:6.2f}  "
+            f"{s['radial_e2_over_p']:8.2f} {s['tangential_e2_over_p']:5.2f}  "
+            f"{s['radial_rms_error_m']:9.3f} / {s['radial_rms_sd_m']:.3f}  "
+            f"{s['tangential_rms_error_m']:5.3f} / {s['tangential_rms_sd_m']:.3f}")
+
+
 def Load(paths, estimator, scenarios):
     """scenario -> rows of the estimator, each run classified on its own."""
     out = collections.defaultdict(list)
@@ -185,17 +193,8 @@ def main() -> int:
         for state, motion in keys:
             s = Summarise(by[(state, motion)], len(rows))
             summary[scenario].setdefault(state, {})[motion] = s
-            print(f"{scenario:14s} {state:12s} {motion:9s} {s['n']:6d} {s['share']:6.3f} "
-                  f"{s['coverage95']:6.3f} {s['nees_mean']:6.2f}  "
-                  f"{s['radial_e2_over_p']:8.2f} {s['tangential_e2_over_p']:5.2f}  "
-                  f"{s['radial_rms_error_m']:9.3f} / {s['radial_rms_sd_m']:.3f}  "
-                  f"{s['tangential_rms_error_m']:5.3f} / {s['tangential_rms_sd_m']:.3f}")
-        a = summary[scenario]["all"]
-        print(f"{scenario:14s} {'(all)':12s} {'':9s} {a['n']:6d} {1.0:6.3f} "
-              f"{a['coverage95']:6.3f} {a['nees_mean']:6.2f}  "
-              f"{a['radial_e2_over_p']:8.2f} {a['tangential_e2_over_p']:5.2f}  "
-              f"{a['radial_rms_error_m']:9.3f} / {a['radial_rms_sd_m']:.3f}  "
-              f"{a['tangential_rms_error_m']:5.3f} / {a['tangential_rms_sd_m']:.3f}")
+            print(Row(scenario, state, motion, s))
+        print(Row(scenario, "(all)", "", summary[scenario]["all"]))
     if args.json:
         with open(args.json, "w") as f:
             json.dump(summary, f, indent=1)
