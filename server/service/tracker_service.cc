@@ -359,7 +359,8 @@ void TrackerService::FanOut(size_t worker, size_t workers) {
   // Rate-limited streams wait for their period; they are checked this often
   // (and on every pose). The others need no tick.
   constexpr absl::Duration kRateTick = absl::Milliseconds(5);
-  std::vector<std::shared_ptr<PoseStream>> all, limited;
+  std::shared_ptr<const PoseStreamList> all;
+  PoseStreamList limited;
   uint64_t version = 0, walked = 0, seen_wakes = 0;
   absl::Time last_tick = absl::InfinitePast();
   for (;;) {
@@ -375,19 +376,34 @@ void TrackerService::FanOut(size_t worker, size_t workers) {
     }
     {
       absl::MutexLock lock(&mu_);
-      if (pose_streams_version_ != version) {
+      if (pose_streams_snapshot_version_ != pose_streams_version_ || !pose_streams_snapshot_) {
+        pose_streams_snapshot_ = std::make_shared<const PoseStreamList>(pose_streams_);
+        pose_streams_snapshot_version_ = pose_streams_version_;
+      }
+      all = pose_streams_snapshot_;
+      if (version != pose_streams_version_) {
         version = pose_streams_version_;
-        all = pose_streams_;
         limited = limited_pose_streams_;
       }
     }
     const uint64_t published = poses_published();
     const absl::Time now = absl::Now();
     if (published != walked) {
-      // A new pose: every idle stream of this worker's share starts writing
-      // it (busy ones take it in their OnWriteDone).
-      walked = published;
-      for (size_t i = worker; i < all.size(); i += workers) all[i]->MaybeWrite(now);
+      // A new pose: every idle stream starts writing it (busy ones take it
+      // in their OnWriteDone), each stream claimed by whichever fan-out
+      // thread gets to it first.
+      std::shared_ptr<PoseWalk> walk;
+      {
+        absl::MutexLock lock(&fanout_mu_);
+        if (!walk_ || walk_->pose < published) walk_ = std::make_shared<PoseWalk>(published, all);
+        walk = walk_;
+      }
+      walked = std::max(published, walk->pose);
+      const PoseStreamList& streams = *walk->streams;
+      for (size_t i = walk->next.fetch_add(1, std::memory_order_relaxed); i < streams.size();
+           i = walk->next.fetch_add(1, std::memory_order_relaxed)) {
+        streams[i]->MaybeWrite(now);
+      }
       last_tick = now;
     } else if (!limited.empty() && now - last_tick >= kRateTick) {
       for (size_t i = worker; i < limited.size(); i += workers) limited[i]->MaybeWrite(now);

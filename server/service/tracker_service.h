@@ -21,6 +21,7 @@
 // thread.
 
 #include <array>
+#include <atomic>
 #include <cstdint>
 #include <memory>
 #include <optional>
@@ -59,12 +60,11 @@ struct ServiceOptions {
   double heavy_rpc_rate_hz = 10.0;
   double heavy_rpc_burst = 30.0;
   absl::Duration heartbeat = absl::Seconds(1);
-  // Threads that start the pose streams' writes, each on its share of the
-  // streams (a write costs the fan-out ~10 us, so 100 streams take ~1 ms on
-  // one thread). On 2 cores a second one lowered the median latency at 100
-  // subscribers but raised it at 1000 (docs/performance.md); more cores may
-  // profit.
-  int fanout_threads = 1;
+  // Threads that start the pose streams' writes, claiming the streams of
+  // each pose one by one (a write costs the fan-out ~12 us, so 100 streams
+  // take ~1.3 ms on one thread). On 2 cores two of them lowered the p99 by
+  // 15-40 % from 100 to 1000 subscribers (docs/performance.md).
+  int fanout_threads = 2;
 };
 
 // How many poses a StreamTargetPose subscriber may fall behind before it sees
@@ -186,11 +186,24 @@ class TrackerService final
   // `after` but at most kPoseStreamQueue behind the newest.
   std::shared_ptr<const EncodedPose> NextPose(uint64_t after, bool newest_only) const;
   uint64_t poses_published() const;
-  // The fan-out thread: wakes idle pose streams on every new pose, ticks
-  // the rate-limited ones.
-  // Fan-out thread `worker` of `workers`: streams worker, worker + workers, ...
+  // The fan-out threads: wake idle pose streams on every new pose, tick the
+  // rate-limited ones (thread `worker` of `workers` ticks streams worker,
+  // worker + workers, ...).
   void FanOut(size_t worker, size_t workers);
   void WakeFanOut();
+  using PoseStreamList = std::vector<std::shared_ptr<PoseStream>>;
+  // One pose's walk over the streams, shared by the fan-out threads: each
+  // claims the next stream from `next` until none is left, so a thread the
+  // scheduler holds back leaves its streams to the others instead of
+  // delaying them (a fixed split of the streams did, and lost poses when the
+  // machine was saturated: docs/performance.md).
+  struct PoseWalk {
+    PoseWalk(uint64_t pose_index, std::shared_ptr<const PoseStreamList> stream_list)
+        : pose(pose_index), streams(std::move(stream_list)) {}
+    const uint64_t pose;
+    const std::shared_ptr<const PoseStreamList> streams;
+    std::atomic<size_t> next{0};
+  };
 
   Engine* engine_;
   identity::OperatorStoreInterface* operators_;
@@ -203,9 +216,12 @@ class TrackerService final
   int streams_ ABSL_GUARDED_BY(mu_) = 0;  // admitted, not yet done
   // Every open pose stream (and the rate-limited ones again); the fan-out
   // thread copies them when pose_streams_version_ has moved.
-  std::vector<std::shared_ptr<PoseStream>> pose_streams_ ABSL_GUARDED_BY(mu_);
-  std::vector<std::shared_ptr<PoseStream>> limited_pose_streams_ ABSL_GUARDED_BY(mu_);
+  PoseStreamList pose_streams_ ABSL_GUARDED_BY(mu_);
+  PoseStreamList limited_pose_streams_ ABSL_GUARDED_BY(mu_);
   uint64_t pose_streams_version_ ABSL_GUARDED_BY(mu_) = 0;
+  // pose_streams_ as of pose_streams_snapshot_version_, shared by the walks.
+  std::shared_ptr<const PoseStreamList> pose_streams_snapshot_ ABSL_GUARDED_BY(mu_);
+  uint64_t pose_streams_snapshot_version_ ABSL_GUARDED_BY(mu_) = 0;
   std::set<TracksStream*> tracks_streams_ ABSL_GUARDED_BY(mu_);
   std::set<EnrollmentSession*> enrollments_ ABSL_GUARDED_BY(mu_);
 
@@ -218,6 +234,7 @@ class TrackerService final
   absl::CondVar fanout_cv_;
   uint64_t fanout_wakes_ ABSL_GUARDED_BY(fanout_mu_) = 0;  // new poses and stream list changes
   bool fanout_stop_ ABSL_GUARDED_BY(fanout_mu_) = false;
+  std::shared_ptr<PoseWalk> walk_ ABSL_GUARDED_BY(fanout_mu_);  // the newest pose's
   std::vector<std::thread> fanout_threads_;  // last: started when everything above exists
 };
 

@@ -15,14 +15,14 @@ if(TARGET tetherd)
             --warmup_s 1 --duration_s 2 --check --check_min_rate_hz 25
     WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
   set_tests_properties(tether_loadgen_smoke PROPERTIES LABELS load TIMEOUT 15)
-  # The same with the streams split over two fan-out threads: every reader
-  # is served (--check fails on a failed stream or a reader under 25 Hz).
-  add_test(NAME tether_loadgen_smoke_two_fanout_threads
+  # The same with one fan-out thread (the default is two): every reader is
+  # served (--check fails on a failed stream or a reader under 25 Hz).
+  add_test(NAME tether_loadgen_smoke_one_fanout_thread
     COMMAND tether_loadgen --spawn_server $<TARGET_FILE:tetherd>
-            --spawn_config ${CMAKE_CURRENT_SOURCE_DIR}/two_fanout_threads.yaml
+            --spawn_config ${CMAKE_CURRENT_SOURCE_DIR}/one_fanout_thread.yaml
             --subscribers 7 --stalled 1 --warmup_s 1 --duration_s 2 --check --check_min_rate_hz 25
     WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
-  set_tests_properties(tether_loadgen_smoke_two_fanout_threads PROPERTIES LABELS load TIMEOUT 15)
+  set_tests_properties(tether_loadgen_smoke_one_fanout_thread PROPERTIES LABELS load TIMEOUT 15)
   # Pinned (--server_cpus, --cpus; CPU 0 exists everywhere): --check fails
   # unless the kernel reports the affinity asked for.
   add_test(NAME tether_loadgen_smoke_pinned
