@@ -311,7 +311,7 @@ void TrackerService::RemovePoseStream(PoseStream* s) {
     --streams_;
     ++pose_streams_version_;
   }
-  WakeFanOut();  // so its copy of the list lets go of the stream
+  WakeFanOut();  // so its snapshot lets go of the stream (the last walk, at the next pose)
 }
 
 void TrackerService::RemoveTracksStream(TracksStream* s) {
