@@ -1,4 +1,5 @@
-# tether_loadgen: StreamTargetPose load generator (gRPC C++ callback API), see
+# tether_loadgen: StreamTargetPose load generator (gRPC C++ callback or
+# completion-queue API), see
 # docs/performance.md. Paths use CMAKE_CURRENT_LIST_DIR so the file also works
 # when included rather than added as a subdirectory.
 add_executable(tether_loadgen ${CMAKE_CURRENT_LIST_DIR}/loadgen.cc)
@@ -23,6 +24,15 @@ if(TARGET tetherd)
             --subscribers 7 --stalled 1 --warmup_s 1 --duration_s 2 --check --check_min_rate_hz 25
     WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
   set_tests_properties(tether_loadgen_smoke_one_fanout_thread PROPERTIES LABELS load TIMEOUT 15)
+  # Readers on completion queues (--reader_api cq), stalled subscribers with
+  # 64 KB windows (no BDP probing): --check fails on a failed stream, a
+  # reader under 25 Hz, or a stalled subscriber that got a pose.
+  add_test(NAME tether_loadgen_smoke_cq_readers
+    COMMAND tether_loadgen --spawn_server $<TARGET_FILE:tetherd> --subscribers 5 --stalled 2
+            --reader_api cq --reader_threads 2 --stalled_bdp_probe=false
+            --warmup_s 1 --duration_s 2 --check --check_min_rate_hz 25
+    WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+  set_tests_properties(tether_loadgen_smoke_cq_readers PROPERTIES LABELS load TIMEOUT 15)
   # Pinned (--server_cpus, --cpus; CPU 0 exists everywhere): --check fails
   # unless the kernel reports the affinity asked for.
   add_test(NAME tether_loadgen_smoke_pinned

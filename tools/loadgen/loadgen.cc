@@ -7,7 +7,10 @@
 //   tether_loadgen --spawn_server ... --server_cpus 0 --cpus 1
 //
 // Every subscriber is a gRPC callback-API reactor (ClientReadReactor): no
-// thread per subscriber; gRPC's own callback threads run them. By default each
+// thread per subscriber; gRPC's own callback threads run them. With
+// --reader_api cq the reading ones are on completion queues instead, each
+// polled by a thread of this process (--reader_threads), so a read completes
+// on the thread that polled its socket (no hand-off). By default each
 // subscriber has its own channel (its own TCP connection), like independent
 // clients; --channels K spreads them over K connections instead. Stalled
 // subscribers (--stalled M) open the stream and never read; they always get
@@ -19,7 +22,11 @@
 // streams and then stops itself with SIGSTOP: nothing reads those sockets, the
 // kernel's buffers and the HTTP/2 flow-control windows fill, and the server
 // meets what a hung or suspended client does to it. The child is killed at the
-// end; its streams' poses are not counted.
+// end; its streams' poses are not counted. In this process, gRPC's BDP
+// probing (on by default) keeps raising a stalled connection's receive window
+// while the transport reads, so the server writes to such a stream at the
+// full rate for minutes; --stalled_bdp_probe=false keeps the window at gRPC's
+// 64 KB, full in about 2 s at 100 Hz.
 //
 // Measured over [warm-up end, warm-up end + duration_s]: poses delivered per
 // subscriber (rate mean/min/max), sequence gaps and reorders of the reading
@@ -96,6 +103,20 @@ ABSL_FLAG(std::string, cpus, "",
           "pin this process to these CPUs (a list such as 1 or 0,2-3; empty = no pinning)");
 ABSL_FLAG(std::string, server_cpus, "",
           "with --spawn_server: pin the server to these CPUs (as --cpus)");
+ABSL_FLAG(std::string, reader_api, "callback",
+          "how the reading subscribers read: 'callback' (ClientReadReactor, gRPC's callback "
+          "threads) or 'cq' (completion queues polled by --reader_threads threads of this "
+          "process: no hand-off per read)");
+ABSL_FLAG(int, reader_threads, 0,
+          "with --reader_api cq: threads (one completion queue each; 0 = one per CPU this "
+          "process may run on)");
+ABSL_FLAG(bool, bdp_probe, true,
+          "the readers' connections estimate the bandwidth-delay product with HTTP/2 PINGs "
+          "(GRPC_ARG_HTTP2_BDP_PROBE, gRPC's default: on)");
+ABSL_FLAG(bool, stalled_bdp_probe, true,
+          "the same for the stalled subscribers' connections. On, gRPC raises their receive "
+          "window from 64 KB as the bytes arrive, so the server goes on writing to a stream "
+          "nobody reads for minutes; off, the window stays 64 KB and fills in about 2 s");
 ABSL_FLAG(bool, check, false,
           "exit 1 unless every stream opened, every reading subscriber received poses, and the "
           "latencies and server figures are sane (smoke test)");
@@ -123,7 +144,45 @@ int64_t ToNs(const google::protobuf::Timestamp& t) {
 std::atomic<int64_t> g_window_start{INT64_MAX};
 std::atomic<int64_t> g_window_end{INT64_MAX};
 
-class Subscriber final : public grpc::ClientReadReactor<tv1::TargetPose> {
+// What one reading subscriber saw. Written by the one thread that completes
+// its reads, read by main after the stream has ended.
+struct ReadStats {
+  void Record(const tv1::TargetPose& msg) {
+    const int64_t now = WallNs();
+    const uint64_t seq = msg.sequence();
+    if (now >= g_window_start.load(std::memory_order_relaxed) &&
+        now < g_window_end.load(std::memory_order_relaxed)) {
+      ++received;
+      if (last_seq != 0 && seq > last_seq + 1) gaps += seq - last_seq - 1;
+      if (last_seq != 0 && seq <= last_seq) ++reordered;
+      if (msg.has_measurement_time()) {
+        lat_meas_us.push_back(static_cast<float>((now - ToNs(msg.measurement_time())) / 1e3));
+      }
+      if (msg.has_publish_time()) {
+        lat_pub_us.push_back(static_cast<float>((now - ToNs(msg.publish_time())) / 1e3));
+        pub_seq.push_back(seq);
+      }
+    } else if (now < g_window_start.load(std::memory_order_relaxed)) {
+      ++before_window;
+    }
+    last_seq = seq;
+  }
+  void Reserve(size_t n) {
+    lat_meas_us.reserve(n);
+    lat_pub_us.reserve(n);
+    pub_seq.reserve(n);
+  }
+
+  uint64_t received = 0, before_window = 0, gaps = 0, reordered = 0, last_seq = 0;
+  std::vector<float> lat_meas_us, lat_pub_us;
+  std::vector<uint64_t> pub_seq;  // the sequence of each lat_pub_us entry
+  grpc::Status status;
+};
+
+// A subscriber on the callback API: gRPC's callback threads run OnReadDone
+// (each read's completion is handed from the thread polling the socket to a
+// callback thread). Stalled subscribers are always of this kind.
+class Subscriber final : public grpc::ClientReadReactor<tv1::TargetPose>, public ReadStats {
  public:
   Subscriber(bool stalled, std::function<void()> on_done)
       : stalled_(stalled), on_done_(std::move(on_done)) {}
@@ -138,24 +197,7 @@ class Subscriber final : public grpc::ClientReadReactor<tv1::TargetPose> {
 
   void OnReadDone(bool ok) override {
     if (!ok) return;  // the stream ended; OnDone follows
-    const int64_t now = WallNs();
-    const uint64_t seq = msg_.sequence();
-    if (now >= g_window_start.load(std::memory_order_relaxed) &&
-        now < g_window_end.load(std::memory_order_relaxed)) {
-      ++received;
-      if (last_seq != 0 && seq > last_seq + 1) gaps += seq - last_seq - 1;
-      if (last_seq != 0 && seq <= last_seq) ++reordered;
-      if (msg_.has_measurement_time()) {
-        lat_meas_us.push_back(static_cast<float>((now - ToNs(msg_.measurement_time())) / 1e3));
-      }
-      if (msg_.has_publish_time()) {
-        lat_pub_us.push_back(static_cast<float>((now - ToNs(msg_.publish_time())) / 1e3));
-        pub_seq.push_back(seq);
-      }
-    } else if (now < g_window_start.load(std::memory_order_relaxed)) {
-      ++before_window;
-    }
-    last_seq = seq;
+    Record(msg_);
     StartRead(&msg_);
   }
 
@@ -164,12 +206,6 @@ class Subscriber final : public grpc::ClientReadReactor<tv1::TargetPose> {
     on_done_();
   }
 
-  // Written by gRPC's callback threads, read after OnDone.
-  uint64_t received = 0, before_window = 0, gaps = 0, reordered = 0, last_seq = 0;
-  std::vector<float> lat_meas_us, lat_pub_us;
-  std::vector<uint64_t> pub_seq;  // the sequence of each lat_pub_us entry
-  grpc::Status status;
-
  private:
   const bool stalled_;
   std::function<void()> on_done_;
@@ -177,6 +213,60 @@ class Subscriber final : public grpc::ClientReadReactor<tv1::TargetPose> {
   tv1::StreamTargetPoseRequest req_;
   tv1::TargetPose msg_;
 };
+
+// A subscriber on the completion-queue API (--reader_api cq): a thread of
+// this process blocks in its queue's Next(), which polls the sockets itself,
+// so a read completes on the thread that received it, with no hand-off.
+class CqSubscriber final : public ReadStats {
+ public:
+  explicit CqSubscriber(std::function<void()> on_done) : on_done_(std::move(on_done)) {}
+
+  void Start(tv1::Tracker::Stub* stub, const tv1::StreamTargetPoseRequest& req,
+             grpc::CompletionQueue* cq) {
+    reader_ = stub->PrepareAsyncStreamTargetPose(&ctx_, req, cq);
+    reader_->StartCall(&started_);
+  }
+  void Cancel() { ctx_.TryCancel(); }
+
+  // One event of this subscriber's, on its queue's thread.
+  struct Tag {
+    CqSubscriber* self;
+    enum Op { kStarted, kRead, kFinished } op;
+  };
+  void Handle(Tag::Op op, bool ok) {
+    switch (op) {
+      case Tag::kStarted:
+      case Tag::kRead:
+        if (op == Tag::kRead && ok) Record(msg_);
+        if (ok) {
+          reader_->Read(&msg_, &read_);
+        } else {
+          reader_->Finish(&status, &finished_);  // the stream ended
+        }
+        break;
+      case Tag::kFinished:
+        on_done_();
+        break;
+    }
+  }
+
+ private:
+  std::function<void()> on_done_;
+  grpc::ClientContext ctx_;
+  tv1::TargetPose msg_;
+  std::unique_ptr<grpc::ClientAsyncReader<tv1::TargetPose>> reader_;
+  Tag started_{this, Tag::kStarted}, read_{this, Tag::kRead}, finished_{this, Tag::kFinished};
+};
+
+// Runs one completion queue's events until it is shut down and drained.
+void DrainQueue(grpc::CompletionQueue* cq) {
+  void* tag = nullptr;
+  bool ok = false;
+  while (cq->Next(&tag, &ok)) {
+    auto* t = static_cast<CqSubscriber::Tag*>(tag);
+    t->self->Handle(t->op, ok);
+  }
+}
 
 // ---------------------------------------------------------------- /proc
 
@@ -398,7 +488,9 @@ pid_t SpawnFrozenStalled(const std::string& target, int n_stalled, double max_ra
                                    "--stalled=" + std::to_string(n_stalled),
                                    "--max_rate_hz=" + std::to_string(max_rate_hz),
                                    std::string("--include_sources=") +
-                                       (include_sources ? "true" : "false")};
+                                       (include_sources ? "true" : "false"),
+                                   std::string("--stalled_bdp_probe=") +
+                                       (absl::GetFlag(FLAGS_stalled_bdp_probe) ? "true" : "false")};
   const pid_t pid = fork();
   if (pid == 0) {
     prctl(PR_SET_PDEATHSIG, SIGKILL);
@@ -522,6 +614,17 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "tether_loadgen: need subscribers + stalled >= 1, duration_s > 0\n");
     return 1;
   }
+  const std::string reader_api = absl::GetFlag(FLAGS_reader_api);
+  if (reader_api != "callback" && reader_api != "cq") {
+    std::fprintf(stderr, "tether_loadgen: --reader_api must be 'callback' or 'cq', not '%s'\n",
+                 reader_api.c_str());
+    return 1;
+  }
+  const bool use_cq = reader_api == "cq";
+  if (absl::GetFlag(FLAGS_reader_threads) < 0) {
+    std::fprintf(stderr, "tether_loadgen: --reader_threads must be >= 0\n");
+    return 1;
+  }
   // One connection per subscriber needs file descriptors.
   rlimit rl{};
   if (getrlimit(RLIMIT_NOFILE, &rl) == 0 && rl.rlim_cur < rl.rlim_max) {
@@ -556,6 +659,14 @@ int main(int argc, char** argv) {
     }
   }
 
+  // --reader_api cq: one polling thread per CPU this process may use.
+  int reader_threads = absl::GetFlag(FLAGS_reader_threads);
+  if (reader_threads == 0) {
+    cpu_set_t allowed;
+    reader_threads = sched_getaffinity(0, sizeof(allowed), &allowed) == 0 ? CPU_COUNT(&allowed) : 1;
+  }
+  reader_threads = std::max(1, std::min(reader_threads, std::max(1, n_active)));
+
   std::string target = absl::GetFlag(FLAGS_target);
   pid_t child = 0;
   int server_pid = absl::GetFlag(FLAGS_server_pid);
@@ -588,6 +699,10 @@ int main(int argc, char** argv) {
     grpc::ChannelArguments args;
     args.SetInt(GRPC_ARG_USE_LOCAL_SUBCHANNEL_POOL, 1);  // a connection of its own
     args.SetInt("tether.loadgen.channel", i);
+    const bool stalled_channel = i >= n_reader_channels;
+    if (!absl::GetFlag(stalled_channel ? FLAGS_stalled_bdp_probe : FLAGS_bdp_probe)) {
+      args.SetInt(GRPC_ARG_HTTP2_BDP_PROBE, 0);
+    }
     channels.push_back(grpc::CreateCustomChannel(target, grpc::InsecureChannelCredentials(), args));
     stubs.push_back(tv1::Tracker::NewStub(channels.back()));
   }
@@ -623,19 +738,40 @@ int main(int argc, char** argv) {
   const int64_t t_open = WallNs();
   g_window_start = t_open + static_cast<int64_t>(warmup_s * 1e9);
   g_window_end = g_window_start + static_cast<int64_t>(duration_s * 1e9);
-  std::vector<std::unique_ptr<Subscriber>> subs;
-  for (int i = 0; i < n_active + n_stalled; ++i) {
-    const bool stalled = i >= n_active;
-    subs.push_back(std::make_unique<Subscriber>(stalled, on_done));
-    if (!stalled) subs.back()->lat_meas_us.reserve(static_cast<size_t>(duration_s * 200));
-    if (!stalled) {
-      subs.back()->lat_pub_us.reserve(static_cast<size_t>(duration_s * 200));
-      subs.back()->pub_seq.reserve(static_cast<size_t>(duration_s * 200));
+  // Readers first (callback or completion-queue), then the stalled ones.
+  std::vector<std::unique_ptr<Subscriber>> subs;         // callback readers, then stalled
+  std::vector<std::unique_ptr<CqSubscriber>> cq_subs;    // completion-queue readers
+  std::vector<std::unique_ptr<grpc::CompletionQueue>> queues;
+  std::vector<std::thread> queue_threads;
+  std::vector<ReadStats*> readers;
+  const size_t per_reader = static_cast<size_t>((warmup_s + duration_s) * 200);
+  for (int i = 0; i < n_active; ++i) {
+    tv1::Tracker::Stub* stub = stubs[i % n_reader_channels].get();
+    if (use_cq) {
+      if (queues.empty()) {
+        for (int k = 0; k < reader_threads; ++k) {
+          queues.push_back(std::make_unique<grpc::CompletionQueue>());
+        }
+      }
+      cq_subs.push_back(std::make_unique<CqSubscriber>(on_done));
+      cq_subs.back()->Reserve(per_reader);
+      cq_subs.back()->Start(stub, req, queues[i % queues.size()].get());
+      readers.push_back(cq_subs.back().get());
+    } else {
+      subs.push_back(std::make_unique<Subscriber>(false, on_done));
+      subs.back()->Reserve(per_reader);
+      subs.back()->Start(stub, req);
+      readers.push_back(subs.back().get());
     }
-    tv1::Tracker::Stub* stub =
-        stalled ? stubs[n_reader_channels + (i - n_active)].get() : stubs[i % n_reader_channels].get();
-    subs.back()->Start(stub, req);
   }
+  for (auto& q : queues) queue_threads.emplace_back(DrainQueue, q.get());
+  std::vector<Subscriber*> stalled_subs;
+  for (int i = 0; i < n_stalled; ++i) {
+    subs.push_back(std::make_unique<Subscriber>(true, on_done));
+    subs.back()->Start(stubs[n_reader_channels + i].get(), req);
+    stalled_subs.push_back(subs.back().get());
+  }
+  const int n_streams = n_active + n_stalled;
   const double open_ms = (WallNs() - t_open) / 1e6;
   if (frozen_child) {
     // Let the server accept every stream and start writing, then freeze.
@@ -676,20 +812,26 @@ int main(int argc, char** argv) {
     streams_failed_early = done;  // streams that ended by themselves in the window
   }
   for (auto& s : subs) s->Cancel();
+  for (auto& s : cq_subs) s->Cancel();
   {
     std::unique_lock<std::mutex> lock(mu);
-    cv.wait_for(lock, std::chrono::seconds(10), [&] { return done == static_cast<int>(subs.size()); });
-    if (done != static_cast<int>(subs.size())) {
+    cv.wait_for(lock, std::chrono::seconds(10), [&] { return done == n_streams; });
+    if (done != n_streams) {
       std::fprintf(stderr, "tether_loadgen: %d streams did not end after cancel\n",
-                   static_cast<int>(subs.size()) - done);
+                   n_streams - done);
       KillFrozen(frozen);
       StopChild(child);
       std::fflush(stdout);
       _exit(1);
     }
   }
+  // Every stream has finished: nothing more comes from the queues.
+  for (auto& q : queues) q->Shutdown();
+  for (auto& t : queue_threads) t.join();
+  std::vector<const ReadStats*> all_streams(readers.begin(), readers.end());
+  all_streams.insert(all_streams.end(), stalled_subs.begin(), stalled_subs.end());
   int failed = 0;
-  for (auto& s : subs) {
+  for (const ReadStats* s : all_streams) {
     if (!s->status.ok() && s->status.error_code() != grpc::StatusCode::CANCELLED) {
       ++failed;
       if (first_error.empty()) {
@@ -704,8 +846,8 @@ int main(int argc, char** argv) {
   double rate_sum = 0, rate_min = INFINITY, rate_max = 0;
   uint64_t gaps = 0, reordered = 0, received = 0;
   int with_gaps = 0, silent = 0;
-  for (int i = 0; i < n_active; ++i) {
-    Subscriber& s = *subs[i];
+  for (const ReadStats* r : readers) {
+    const ReadStats& s = *r;
     const double rate = s.received / duration_s;
     rate_sum += rate;
     rate_min = std::min(rate_min, rate);
@@ -719,7 +861,7 @@ int main(int argc, char** argv) {
     pub.insert(pub.end(), s.lat_pub_us.begin(), s.lat_pub_us.end());
   }
   uint64_t stalled_received = 0;
-  for (int i = n_active; i < n_active + n_stalled; ++i) stalled_received += subs[i]->received;
+  for (const Subscriber* s : stalled_subs) stalled_received += s->received;
   const double rate_mean = n_active > 0 ? rate_sum / n_active : 0;
   if (n_active == 0) rate_min = 0;
   const Percentiles pm = Summarise(&meas), pp = Summarise(&pub);
@@ -730,8 +872,8 @@ int main(int argc, char** argv) {
   std::vector<float> first_us, spread_us;
   {
     std::map<uint64_t, std::pair<float, float>> by_pose;  // sequence -> (min, max)
-    for (int i = 0; i < n_active; ++i) {
-      const Subscriber& s = *subs[i];
+    for (const ReadStats* r : readers) {
+      const ReadStats& s = *r;
       for (size_t k = 0; k < s.pub_seq.size(); ++k) {
         auto [it, fresh] = by_pose.try_emplace(s.pub_seq[k], s.lat_pub_us[k], s.lat_pub_us[k]);
         if (!fresh) {
@@ -772,10 +914,13 @@ int main(int argc, char** argv) {
   }
 
   // Human table.
-  std::printf("tether_loadgen: %s, %d reading + %d stalled%s subscribers on %d + %d connections, "
-              "max_rate_hz %g, window %.1f s after %.1f s warm-up (streams opened in %.0f ms)\n",
-              target.c_str(), n_active, n_stalled_total, stalled_frozen ? " (frozen process)" : "",
-              n_reader_channels, n_stalled_total,
+  const std::string reader_desc =
+      use_cq ? "completion queues, " + std::to_string(reader_threads) + " threads" : "callback API";
+  std::printf("tether_loadgen: %s, %d reading (%s) + %d stalled%s subscribers on %d + %d "
+              "connections, max_rate_hz %g, window %.1f s after %.1f s warm-up (streams opened in "
+              "%.0f ms)\n",
+              target.c_str(), n_active, reader_desc.c_str(), n_stalled_total,
+              stalled_frozen ? " (frozen process)" : "", n_reader_channels, n_stalled_total,
               absl::GetFlag(FLAGS_max_rate_hz), duration_s, warmup_s, open_ms);
   // The affinity as the kernel reports it, not as asked.
   const std::string server_allowed = server_pid > 0 ? CpusAllowed(server_pid) : "";
@@ -830,6 +975,8 @@ int main(int argc, char** argv) {
     j << "{\n  \"target\": \"" << target << "\",\n"
       << "  \"cpus_allowed\": \"" << self_allowed << "\",\n"
       << "  \"server_cpus_allowed\": \"" << server_allowed << "\",\n"
+      << "  \"reader_api\": \"" << reader_api << "\",\n"
+      << "  \"reader_threads\": " << (use_cq ? reader_threads : 0) << ",\n"
       << "  \"subscribers\": " << n_active << ",\n  \"stalled\": " << n_stalled_total << ",\n"
       << "  \"stalled_frozen\": " << (stalled_frozen ? "true" : "false") << ",\n"
       << "  \"frozen_connections_closed\": " << frozen_states.closed_by_peer << ",\n"
@@ -880,6 +1027,9 @@ int main(int argc, char** argv) {
     std::vector<std::string> problems;
     if (failed > 0) problems.push_back("streams failed: " + first_error);
     if (silent > 0) problems.push_back(std::to_string(silent) + " readers received no pose");
+    if (stalled_received > 0) {
+      problems.push_back(std::to_string(stalled_received) + " poses read by stalled subscribers");
+    }
     if (n_active > 0 && !(rate_min >= absl::GetFlag(FLAGS_check_min_rate_hz))) {
       problems.push_back("min rate " + Num(rate_min) + " Hz < --check_min_rate_hz");
     }
