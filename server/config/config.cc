@@ -879,6 +879,8 @@ void ReadRoot(Context& ctx, const YAML::Node& root, TetherConfig* out) {
                {"mirror_hypothesis", Boolean(ctx, &t.mirror_hypothesis)},
                {"mirror_split_probability", Number(ctx, &t.mirror_split_probability, Range::Open(0, 1))},
                {"mirror_drop_probability", Number(ctx, &t.mirror_drop_probability, Range::Open(0, 1))},
+               {"camera_persistent_sigma_tangential_m",
+                Number(ctx, &t.camera_persistent_sigma_tangential_m, Range::NonNegative())},
                {"gate_probability", Number(ctx, &t.gate_probability, Range::Open(0, 1))},
                {"history_ms",
                 DurationIn(ctx, &t.history, absl::Milliseconds(1), Range::Positive())},

@@ -217,6 +217,15 @@ struct TrackingConfig {
   bool mirror_hypothesis = true;
   double mirror_split_probability = 0.02;
   double mirror_drop_probability = 0.01;
+  // Added across the line of sight to each camera fix's sigma in the tracker
+  // only [m]: the fix's error there (the body's centre against its visible
+  // keypoints) persists from frame to frame, and the filter, which takes the
+  // frames as independent, would otherwise follow it (decisions/0004). It
+  // stands in for that correlation; the per-frame covariance
+  // (camera.person_sigma_tangential_m, 0.015) stays what one frame's error is,
+  // for the per-frame fusion and the published sources; 0.015^2 + 0.026^2 is
+  // the 0.03^2 the tracker used before the two were split (decisions/0020).
+  double camera_persistent_sigma_tangential_m = 0.026;
   // Measurements whose Mahalanobis distance to the prediction exceeds the
   // chi-square quantile at this probability are rejected (and counted).
   double gate_probability = 0.99999;

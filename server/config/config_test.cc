@@ -103,6 +103,17 @@ TEST(ConfigTest, BodyExtentAndImmReweighing) {
   EXPECT_FALSE(c->camera.person_sigma_tangential_m.has_value());
   EXPECT_TRUE(c->tracking.imm_reweigh_on_uwb_alone);
   EXPECT_FALSE(ParseConfig("camera: {person_sigma_tangential_m: -1}\n").ok());
+  // The per-frame body term across the ray and the tracker's persistent one.
+  EXPECT_EQ(DefaultConfig().camera.person_sigma_tangential_m, 0.015);
+  EXPECT_DOUBLE_EQ(DefaultConfig().tracking.camera_persistent_sigma_tangential_m, 0.026);
+  c = ParseConfig("tracking: {camera_persistent_sigma_tangential_m: 0}\n");
+  ASSERT_TRUE(c.ok()) << c.status();
+  EXPECT_EQ(c->tracking.camera_persistent_sigma_tangential_m, 0.0);
+  absl::StatusOr<TetherConfig> bad =
+      ParseConfig("tracking: {camera_persistent_sigma_tangential_m: -0.01}\n");
+  ASSERT_FALSE(bad.ok());
+  EXPECT_NE(bad.status().message().find("camera_persistent_sigma_tangential_m"), std::string::npos)
+      << bad.status();
   EXPECT_DOUBLE_EQ(DefaultConfig().camera.partial_view_sigma_m, 0.1);
   c = ParseConfig("camera: {partial_view_sigma_m: 0}\n");
   ASSERT_TRUE(c.ok()) << c.status();

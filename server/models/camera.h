@@ -60,7 +60,10 @@ struct CameraConfig {
   // torso, the visible surface nearer than the middle). Across it
   // (tangential) the left and right keypoints bracket the centre, so the
   // error is smaller (docs/decisions/0004, 2026-12-21). Unset = isotropic.
-  std::optional<double> person_sigma_tangential_m;
+  // The default is what one frame's full view of a person is off across the
+  // ray in the simulator (e^2/P about 1 for the camera alone, decisions/0020);
+  // the tracker adds the part that persists between frames.
+  std::optional<double> person_sigma_tangential_m = 0.015;
   // A person seen from one side only (a limb with its left or right keypoint
   // missing: hidden behind someone or something, or cut off by the image's
   // edge) has the visible keypoints' mean off the body's centre across the

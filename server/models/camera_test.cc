@@ -351,7 +351,9 @@ PixelMeasurement Keypoint(double c, double r, double z) {
 }
 
 TEST(PersonFromKeypointsTest, MedianIsRobustToAnOutlierDepth) {
-  const CameraConfig config = CameraConfig::PaperDefault();
+  // The body term isotropic here (BodyExtentIsRadialAndTangential splits it).
+  CameraConfig config = CameraConfig::PaperDefault();
+  config.person_sigma_tangential_m.reset();
   std::vector<PixelMeasurement> keypoints = {
       Keypoint(400, 100, 3.02), Keypoint(410, 150, 2.98), Keypoint(390, 150, 3.05),
       Keypoint(405, 250, 3.00), Keypoint(395, 250, 2.97), Keypoint(402, 350, 3.01),
@@ -427,6 +429,7 @@ TEST(PersonFromKeypointsTest, BodyExtentIsRadialAndTangential) {
 TEST(PersonFromKeypointsTest, CovarianceMatchesCorrelatedNoiseByMonteCarlo) {
   CameraConfig config = CameraConfig::PaperDefault();
   config.person_sigma_m = 0.0;
+  config.person_sigma_tangential_m = 0.0;
   config.keypoint_pixel_correlation = 0.5;
   config.keypoint_depth_correlation = 0.8;
   const double z0 = 3.5;

@@ -325,6 +325,14 @@ TrackerOutput Tracker::Apply(const Measurement& m, bool emit, bool revise) {
   return out;
 }
 
+Eigen::Matrix2d Tracker::WithPersistentError(const models::Gaussian2& fix_R) const {
+  const double s = config_.tracking.camera_persistent_sigma_tangential_m;
+  if (s <= 0.0) return fix_R.cov;
+  Eigen::Vector2d u = fix_R.mean - config_.camera.X_RC.translation().head<2>();
+  u = u.norm() > 1e-9 ? Eigen::Vector2d(u.normalized()) : Eigen::Vector2d::UnitX();
+  return fix_R.cov + s * s * (Eigen::Matrix2d::Identity() - u * u.transpose());
+}
+
 void Tracker::ApplyCamera(const PersonDetections& d, std::vector<TrackEstimate>* changes) {
   const absl::Time t = d.capture_time;
   const RobotPose pose = PoseAt(t);
@@ -339,7 +347,7 @@ void Tracker::ApplyCamera(const PersonDetections& d, std::vector<TrackEstimate>*
     if (!fix.ok()) continue;
     models::Gaussian2 g;
     g.mean = pose.ToO(fix->ground_R.mean);
-    g.cov = R_OR * fix->ground_R.cov * R_OR.transpose();
+    g.cov = R_OR * WithPersistentError(fix->ground_R) * R_OR.transpose();
     detections.push_back({g, &person});
   }
 

@@ -152,6 +152,10 @@ class Tracker {
   // sequence number, no state-change bookkeeping).
   TrackerOutput Apply(const Measurement& m, bool emit, bool revise = false);
   void ApplyCamera(const PersonDetections& d, std::vector<TrackEstimate>* changes);
+  // A camera fix's covariance (in R) as the tracker uses it: plus the
+  // frame-to-frame persistent error across the line of sight
+  // (TrackingConfig::camera_persistent_sigma_tangential_m).
+  Eigen::Matrix2d WithPersistentError(const models::Gaussian2& fix_R) const;
   // Ends the range bias states of every track's filters whose anchor's range
   // is no longer flagged, and starts one for a newly flagged anchor on each
   // track the camera saw within camera_fresh of t (decisions/0016).

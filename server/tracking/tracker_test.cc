@@ -489,6 +489,56 @@ TEST(TrackerTest, AStandingPersonStaysStillWhileTheRobotTurns) {
   EXPECT_LT((last->position->mean - pose.ToR(person_O)).norm(), 0.1);
 }
 
+// A person seen by the camera at p_R: a column of keypoints 0.6-1.6 m high,
+// labelled as a full view (nose, neck, shoulders, hips).
+PersonDetection CameraView(const config::TetherConfig& c, const Eigen::Vector2d& p_R) {
+  PersonDetection d;
+  const Eigen::Isometry3d X_CR = c.camera.X_RC.inverse();
+  constexpr int kParts[6] = {0, 1, 2, 5, 8, 11};
+  for (int i = 0; i < 6; ++i) {
+    const Eigen::Vector3d p_C = X_CR * Eigen::Vector3d(p_R.x(), p_R.y(), -0.4 + 0.2 * i);
+    auto pixel = models::ProjectToPixel(c.camera.intrinsics, p_C);
+    EXPECT_TRUE(pixel.ok());
+    Keypoint k;
+    k.part = kParts[i];
+    k.measurement.pixel = *pixel;
+    k.measurement.depth_m = p_C.z();
+    k.measurement.pixel_cov = Eigen::Matrix2d::Identity() * 9.0;
+    d.keypoints.push_back(k);
+  }
+  return d;
+}
+
+// The tracker takes a camera fix with more variance across the line of sight
+// than one frame's (TrackingConfig::camera_persistent_sigma_tangential_m):
+// the filter treats the frames' errors as independent, and that error
+// persists from frame to frame. A new track starts from the fix as the
+// tracker uses it: the per-frame covariance plus s^2 across the ray from the
+// camera, nothing along it; with s = 0, the per-frame covariance itself.
+TEST(TrackerTest, CameraFixesGainThePersistentTermAcrossTheRayOnly) {
+  for (const double s : {0.026, 0.0}) {
+    config::TetherConfig c = config::DefaultConfig();
+    c.tracking.camera_persistent_sigma_tangential_m = s;
+    Tracker tracker(c);
+    const Eigen::Vector2d seen_R(3.0, 1.2);
+    PersonDetections f;
+    f.capture_time = absl::FromUnixSeconds(1700000000);
+    f.people.push_back(CameraView(c, seen_R));
+    const TrackerOutput out = tracker.Process(f);
+    ASSERT_EQ(out.track_changes.size(), 1u);
+    const auto fix = PersonFromDetection(c.camera, f.people[0]);
+    ASSERT_TRUE(fix.ok()) << fix.status();
+    const Eigen::Vector2d u =
+        (fix->ground_R.mean - c.camera.X_RC.translation().head<2>()).normalized();
+    const Eigen::Vector2d across(-u.y(), u.x());
+    const Eigen::Matrix2d& P = out.track_changes[0].position.cov;
+    const Eigen::Matrix2d& F = fix->ground_R.cov;
+    EXPECT_NEAR(u.dot(P * u), u.dot(F * u), 1e-12) << "s " << s;
+    EXPECT_NEAR(across.dot(P * across), across.dot(F * across) + s * s, 1e-12) << "s " << s;
+    EXPECT_NEAR(u.dot(P * across), u.dot(F * across), 1e-12) << "s " << s;
+  }
+}
+
 }  // namespace
 }  // namespace tether::tracking
 
