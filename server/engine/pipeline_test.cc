@@ -7,6 +7,7 @@
 #include "gtest/gtest.h"
 #include "server/models/camera.h"
 #include "server/models/fusion.h"
+#include "server/measurements/test_detections.h"
 
 namespace tether {
 namespace {
@@ -32,25 +33,10 @@ UwbRanging Ranges(const config::TetherConfig& c, const Eigen::Vector2d& p_R, int
   return r;
 }
 
-// A person at p_R seen by the camera: a column of keypoints 0.6-1.6 m high
-// (camera at the origin of R, floor 1 m below), labelled as a full view
-// (nose, neck, both shoulders, both hips: no limb seen on one side only).
+// A person at p_R seen by the camera (camera at the origin of R): a full view.
 PersonDetection Person(const config::TetherConfig& c, const Eigen::Vector2d& p_R) {
-  PersonDetection d;
-  const Eigen::Isometry3d X_CR = c.camera.X_RC.inverse();
-  constexpr int kParts[6] = {0, 1, 2, 5, 8, 11};
-  for (int i = 0; i < 6; ++i) {
-    const Eigen::Vector3d p(p_R.x(), p_R.y(), -0.4 + 0.2 * i);
-    const Eigen::Vector3d p_C = X_CR * p;
-    auto pixel = models::ProjectToPixel(c.camera.intrinsics, p_C);
-    EXPECT_TRUE(pixel.ok());
-    Keypoint k;
-    k.part = kParts[i];
-    k.measurement.pixel = *pixel;
-    k.measurement.depth_m = p_C.z();
-    k.measurement.pixel_cov = Eigen::Matrix2d::Identity() * 9.0;
-    d.keypoints.push_back(k);
-  }
+  PersonDetection d = synthetic::PersonSeenAt(c.camera, p_R);
+  EXPECT_EQ(d.keypoints.size(), 6u);
   return d;
 }
 

@@ -6,6 +6,7 @@
 
 #include "Eigen/Eigenvalues"
 #include "gtest/gtest.h"
+#include "server/measurements/test_detections.h"
 #include "server/sim/simulator.h"
 
 namespace tether::tracking {
@@ -489,26 +490,6 @@ TEST(TrackerTest, AStandingPersonStaysStillWhileTheRobotTurns) {
   EXPECT_LT((last->position->mean - pose.ToR(person_O)).norm(), 0.1);
 }
 
-// A person seen by the camera at p_R: a column of keypoints 0.6-1.6 m high,
-// labelled as a full view (nose, neck, shoulders, hips).
-PersonDetection CameraView(const config::TetherConfig& c, const Eigen::Vector2d& p_R) {
-  PersonDetection d;
-  const Eigen::Isometry3d X_CR = c.camera.X_RC.inverse();
-  constexpr int kParts[6] = {0, 1, 2, 5, 8, 11};
-  for (int i = 0; i < 6; ++i) {
-    const Eigen::Vector3d p_C = X_CR * Eigen::Vector3d(p_R.x(), p_R.y(), -0.4 + 0.2 * i);
-    auto pixel = models::ProjectToPixel(c.camera.intrinsics, p_C);
-    EXPECT_TRUE(pixel.ok());
-    Keypoint k;
-    k.part = kParts[i];
-    k.measurement.pixel = *pixel;
-    k.measurement.depth_m = p_C.z();
-    k.measurement.pixel_cov = Eigen::Matrix2d::Identity() * 9.0;
-    d.keypoints.push_back(k);
-  }
-  return d;
-}
-
 // The tracker takes a camera fix with more variance across the line of sight
 // than one frame's (TrackingConfig::camera_persistent_sigma_tangential_m):
 // the filter treats the frames' errors as independent, and that error
@@ -523,7 +504,8 @@ TEST(TrackerTest, CameraFixesGainThePersistentTermAcrossTheRayOnly) {
     const Eigen::Vector2d seen_R(3.0, 1.2);
     PersonDetections f;
     f.capture_time = absl::FromUnixSeconds(1700000000);
-    f.people.push_back(CameraView(c, seen_R));
+    f.people.push_back(synthetic::PersonSeenAt(c.camera, seen_R));
+    ASSERT_EQ(f.people[0].keypoints.size(), 6u);
     const TrackerOutput out = tracker.Process(f);
     ASSERT_EQ(out.track_changes.size(), 1u);
     const auto fix = PersonFromDetection(c.camera, f.people[0]);
