@@ -59,7 +59,7 @@ struct ServiceConfig {
   int64_t max_memory_bytes = 256 << 20;
   int max_threads = 64;
   int max_streams = 256;                  // concurrent server streams
-  int fanout_threads = 2;                 // threads starting pose writes (performance.md)
+  int fanout_threads = 3;                 // threads starting pose writes (performance.md)
   int max_message_bytes = 4 * 1024 * 1024;
   double max_rate_hz_default = 0.0;       // 0 = every update
   absl::Duration heartbeat = absl::Seconds(1);

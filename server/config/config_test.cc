@@ -385,7 +385,7 @@ simulator:
 service:
   listen: 0.0.0.0:6000
   max_streams: 32
-  fanout_threads: 3
+  fanout_threads: 5
   max_message_bytes: 1048576
   max_rate_hz_default: 20
   heartbeat_ms: 500
@@ -405,7 +405,8 @@ service:
   EXPECT_DOUBLE_EQ(c->simulator.duration_s, 60);
   EXPECT_EQ(c->service.listen, "0.0.0.0:6000");
   EXPECT_EQ(c->service.max_streams, 32);
-  EXPECT_EQ(c->service.fanout_threads, 3);
+  EXPECT_EQ(c->service.fanout_threads, 5);
+  EXPECT_EQ(DefaultConfig().service.fanout_threads, 3);
   EXPECT_EQ(c->service.max_message_bytes, 1048576);
   EXPECT_DOUBLE_EQ(c->service.max_rate_hz_default, 20);
   EXPECT_EQ(c->service.heartbeat, absl::Milliseconds(500));

@@ -63,8 +63,9 @@ struct ServiceOptions {
   // Threads that start the pose streams' writes, claiming the streams of
   // each pose one by one (a write costs the fan-out ~12 us, so 100 streams
   // take ~1.3 ms on one thread). On 2 cores two of them lowered the p99 by
-  // 15-40 % from 100 to 1000 subscribers (docs/performance.md).
-  int fanout_threads = 2;
+  // 15-40 % from 100 to 1000 subscribers against one, and three another
+  // 1-22 % against two; four were worse at 1000 (docs/performance.md).
+  int fanout_threads = 3;
 };
 
 // How many poses a StreamTargetPose subscriber may fall behind before it sees
