@@ -380,14 +380,18 @@ absl::StatusOr<PersonFix> PersonFromKeypoints(const CameraConfig& config,
     const double body = config.person_sigma_tangential_m.value_or(radial);
     const double one_sided = partial_view ? config.partial_view_sigma_m : 0.0;
     const double tangential = std::sqrt(body * body + one_sided * one_sided);
-    Eigen::Vector2d u = fix.ground_R.mean - config.X_RC.translation().head<2>();
-    u = u.norm() > 1e-9 ? Eigen::Vector2d(u.normalized()) : Eigen::Vector2d::UnitX();
-    const Eigen::Matrix2d along = u * u.transpose();
-    fix.ground_R.cov += radial * radial * along +
-                        tangential * tangential * (Eigen::Matrix2d::Identity() - along);
+    const Eigen::Matrix2d across = AcrossLineOfSight(config, fix.ground_R.mean);
+    fix.ground_R.cov += radial * radial * (Eigen::Matrix2d::Identity() - across) +
+                        tangential * tangential * across;
   }
   fix.keypoints_used = used;
   return fix;
+}
+
+Eigen::Matrix2d AcrossLineOfSight(const CameraConfig& config, const Eigen::Vector2d& p_R) {
+  Eigen::Vector2d u = p_R - config.X_RC.translation().head<2>();
+  u = u.norm() > 1e-9 ? Eigen::Vector2d(u.normalized()) : Eigen::Vector2d::UnitX();
+  return Eigen::Matrix2d::Identity() - u * u.transpose();
 }
 
 bool InFieldOfView(const CameraConfig& config, const Eigen::Vector3d& p_R) {

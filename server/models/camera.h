@@ -161,4 +161,9 @@ absl::StatusOr<PersonFix> PersonFromKeypoints(const CameraConfig& config,
 // the simulator and by the tracker to know when the camera should see someone).
 bool InFieldOfView(const CameraConfig& config, const Eigen::Vector3d& p_R);
 
+// The projector across the line of sight from the camera to the floor point
+// p_R, I - u u^T with u the unit direction on the floor (along +x of R when
+// p_R is under the camera): the tangential part of a fix's covariance.
+Eigen::Matrix2d AcrossLineOfSight(const CameraConfig& config, const Eigen::Vector2d& p_R);
+
 }  // namespace tether::models

@@ -328,9 +328,7 @@ TrackerOutput Tracker::Apply(const Measurement& m, bool emit, bool revise) {
 Eigen::Matrix2d Tracker::WithPersistentError(const models::Gaussian2& fix_R) const {
   const double s = config_.tracking.camera_persistent_sigma_tangential_m;
   if (s <= 0.0) return fix_R.cov;
-  Eigen::Vector2d u = fix_R.mean - config_.camera.X_RC.translation().head<2>();
-  u = u.norm() > 1e-9 ? Eigen::Vector2d(u.normalized()) : Eigen::Vector2d::UnitX();
-  return fix_R.cov + s * s * (Eigen::Matrix2d::Identity() - u * u.transpose());
+  return fix_R.cov + s * s * models::AcrossLineOfSight(config_.camera, fix_R.mean);
 }
 
 void Tracker::ApplyCamera(const PersonDetections& d, std::vector<TrackEstimate>* changes) {
