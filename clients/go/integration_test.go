@@ -425,3 +425,34 @@ func TestTetherdStreamReconnects(t *testing.T) {
 	}
 	t.Logf("%d poses; first sequence per server: %v; %d reconnect events", len(poses), first, len(events))
 }
+
+// A controller on the robot's own computer: the pose stream over tetherd's
+// Unix socket (service.unix_socket) as over TCP.
+func TestTetherdOverUnixSocket(t *testing.T) {
+	dir := t.TempDir()
+	sock := filepath.Join(dir, "tetherd.sock")
+	cfg := filepath.Join(dir, "tetherd.yaml")
+	if err := os.WriteFile(cfg, []byte("service:\n  unix_socket: "+sock+"\n"), 0o600); err != nil {
+		t.Fatal(err)
+	}
+	tetherdtest.Start(t, "--config", cfg)
+	c := newClient(t, "unix:"+sock, tether.WithTimeout(5*time.Second))
+	ctx, cancel := context.WithTimeout(context.Background(), 10*time.Second)
+	defer cancel()
+	if err := c.WaitReady(ctx); err != nil {
+		t.Fatalf("tetherd at unix:%s: %v", sock, err)
+	}
+	var seqs []uint64
+	err := c.WatchTargetPose(ctx, tether.StreamOptions{}, func(p *tetherpb.TargetPose) error {
+		if p.Frame != "robot" || p.Operator != simOperator {
+			t.Fatalf("pose %v", p)
+		}
+		if seqs = append(seqs, p.Sequence); len(seqs) == 5 {
+			return tether.Stop
+		}
+		return nil
+	})
+	if err != nil || len(seqs) != 5 || seqs[4] <= seqs[0] {
+		t.Fatalf("poses over the Unix socket: sequences %v, %v", seqs, err)
+	}
+}

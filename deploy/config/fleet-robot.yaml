@@ -16,6 +16,10 @@ service:
     key_file: /etc/tether/tls/tetherd.key
     client_ca_file: /etc/tether/tls/clients-ca.crt   # mutual TLS: fleet clients only
   tokens_file: /etc/tether/tokens                    # "role token" lines, 0600
+  # The AGV controller on this computer: a Unix socket, plaintext, for users
+  # in tetherd's group (mode 0660; the systemd unit makes /run/tether).
+  # Faster than TCP loopback (docs/performance.md); tokens still apply.
+  unix_socket: /run/tether/tetherd.sock
 
 operator_store:
   kind: postgres            # sqlite (the default; `database:` above) | postgres

@@ -22,6 +22,7 @@
 #include <utility>
 
 #include "absl/status/status.h"
+#include "absl/strings/match.h"
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
@@ -939,6 +940,42 @@ void ReadRoot(Context& ctx, const YAML::Node& root, TetherConfig* out) {
                     ctx.Add(v.Mark(), vp, problem);
                   }
                 }},
+               {"unix_socket",
+                [&](const YAML::Node& v, const std::string& vp) {
+                  std::string path;
+                  String(ctx, &path, true)(v, vp);
+                  // sockaddr_un.sun_path holds 107 characters and a NUL.
+                  if (path.size() > 107) {
+                    ctx.Add(v.Mark(), vp, absl::StrCat("a socket path has at most 107 characters, got ",
+                                                       path.size()));
+                  } else if (absl::StartsWith(path, "unix:")) {
+                    ctx.Add(v.Mark(), vp, "a path, without unix:");
+                  } else {
+                    s.unix_socket = path;
+                  }
+                }},
+               {"unix_socket_mode",
+                [&](const YAML::Node& v, const std::string& vp) {
+                  // Octal permission bits, as chmod takes them ("0660").
+                  std::string text;
+                  String(ctx, &text, false)(v, vp);
+                  if (text.empty()) return;
+                  unsigned mode = 0;
+                  bool octal = text.size() <= 4;
+                  for (char c : text) {
+                    octal = octal && c >= '0' && c <= '7';
+                    mode = mode * 8 + static_cast<unsigned>(c - '0');
+                  }
+                  if (!octal || mode > 0777) {
+                    ctx.Add(v.Mark(), vp,
+                            absl::StrCat("expected octal permission bits such as \"0660\", got \"",
+                                         text, "\""));
+                  } else if ((mode & 0600) != 0600) {
+                    ctx.Add(v.Mark(), vp, "the owner (tetherd) must keep read and write (0600)");
+                  } else {
+                    s.unix_socket_mode = mode;
+                  }
+                }},
                {"max_streams", Integer(ctx, &s.max_streams, Range::AtLeast(1))},
                {"fanout_threads", Integer(ctx, &s.fanout_threads, Range::Closed(1, 16))},
                {"max_message_bytes", Integer(ctx, &s.max_message_bytes, Range::AtLeast(1))},
@@ -969,6 +1006,10 @@ void ReadRoot(Context& ctx, const YAML::Node& root, TetherConfig* out) {
                {"max_memory_bytes",
                 Integer(ctx, &s.max_memory_bytes, Range::AtLeast(16 << 20))},
                {"max_threads", Integer(ctx, &s.max_threads, Range::Closed(4, 4096))}});
+          if (!s.unix_socket.empty() && s.listen == "unix:" + s.unix_socket) {
+            ctx.Add(n["unix_socket"].Mark(), p + ".unix_socket",
+                    "is service.listen's socket already; leave one of them out");
+          }
         }},
        {"perception",
         [&](const YAML::Node& n, const std::string& p) {

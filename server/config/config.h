@@ -47,6 +47,15 @@ struct TlsConfig {
 
 struct ServiceConfig {
   std::string listen = "127.0.0.1:50051";
+  // A second, plaintext listener on a Unix-domain socket at this path ("" =
+  // none), next to `listen`: for the AGV controller on the robot's own
+  // computer (lower latency and CPU than TCP loopback, docs/performance.md;
+  // who may connect is the file's permissions, docs/security.md).
+  std::string unix_socket;
+  // The permission bits of the Unix sockets (unix_socket, and listen when it
+  // is unix:PATH); connecting needs write permission: the owner and
+  // tetherd's group by default.
+  unsigned unix_socket_mode = 0660;
   TlsConfig tls;
   // "role token" lines (viewer | controller | admin); "" = no token checks.
   std::string tokens_file;

@@ -384,6 +384,8 @@ simulator:
   duration_s: 60
 service:
   listen: 0.0.0.0:6000
+  unix_socket: /run/tether/tetherd.sock
+  unix_socket_mode: 0640
   max_streams: 32
   fanout_threads: 5
   max_message_bytes: 1048576
@@ -404,6 +406,10 @@ service:
   EXPECT_DOUBLE_EQ(c->simulator.realtime_factor, 0);
   EXPECT_DOUBLE_EQ(c->simulator.duration_s, 60);
   EXPECT_EQ(c->service.listen, "0.0.0.0:6000");
+  EXPECT_EQ(c->service.unix_socket, "/run/tether/tetherd.sock");
+  EXPECT_EQ(DefaultConfig().service.unix_socket, "");
+  EXPECT_EQ(c->service.unix_socket_mode, 0640u);
+  EXPECT_EQ(DefaultConfig().service.unix_socket_mode, 0660u);
   EXPECT_EQ(c->service.max_streams, 32);
   EXPECT_EQ(c->service.fanout_threads, 5);
   EXPECT_EQ(DefaultConfig().service.fanout_threads, 3);
@@ -544,6 +550,20 @@ TEST(ConfigTest, RangeErrors) {
               ElementsAre(Problem(1, 25, "service.heartbeat_ms", "must be > 0")));
   EXPECT_THAT(Problems("service: {listen: localhost}\n"),
               ElementsAre(Problem(1, 19, "service.listen", "expected HOST:PORT")));
+  EXPECT_THAT(Problems("service: {unix_socket: unix:/run/t.sock}\n"),
+              ElementsAre(Problem(1, 24, "service.unix_socket", "without unix:")));
+  EXPECT_THAT(Problems("service: {unix_socket: /" + std::string(110, 'x') + "}\n"),
+              ElementsAre(Problem(1, 24, "service.unix_socket", "at most 107 characters")));
+  EXPECT_THAT(Problems("service:\n  listen: unix:/run/t.sock\n  unix_socket: /run/t.sock\n"),
+              ElementsAre(Problem(3, 16, "service.unix_socket", "is service.listen's socket")));
+  EXPECT_THAT(Problems("service: {unix_socket_mode: 0680}\n"),
+              ElementsAre(Problem(1, 29, "service.unix_socket_mode", "expected octal")));
+  EXPECT_THAT(Problems("service: {unix_socket_mode: \"rw\"}\n"),
+              ElementsAre(Problem(1, 29, "service.unix_socket_mode", "expected octal")));
+  EXPECT_THAT(Problems("service: {unix_socket_mode: 01777}\n"),
+              ElementsAre(Problem(1, 29, "service.unix_socket_mode", "expected octal")));
+  EXPECT_THAT(Problems("service: {unix_socket_mode: 0460}\n"),
+              ElementsAre(Problem(1, 29, "service.unix_socket_mode", "owner (tetherd) must keep")));
 }
 
 TEST(ConfigTest, AnchorProblems) {
@@ -626,6 +646,7 @@ TEST(ConfigTest, ExampleConfigsParseCleanly) {
   EXPECT_EQ(hw->source, SourceKind::kSerial);
   ASSERT_THAT(hw->uwb.anchors, SizeIs(2));
   EXPECT_EQ(hw->uwb.anchors[0].id, "generic");
+  EXPECT_EQ(hw->service.unix_socket, "/run/tether/tetherd.sock");
 }
 
 TEST(ConfigTest, PerceptionDefaults) {

@@ -20,6 +20,7 @@
 #include <sstream>
 #include <thread>
 #include <tuple>
+#include <vector>
 
 #include "absl/flags/flag.h"
 #include "absl/flags/parse.h"
@@ -28,6 +29,7 @@
 #include "grpcpp/resource_quota.h"
 #include "absl/synchronization/mutex.h"
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
 #include "grpc/health/v1/health.pb.h"
 #include "grpcpp/ext/proto_server_reflection_plugin.h"
 #include "grpcpp/health_check_service_interface.h"
@@ -40,6 +42,7 @@
 #if TETHER_HAVE_POSTGRES
 #include "server/identity/caching_operator_store.h"
 #endif
+#include "server/service/listen_address.h"
 #include "server/service/tracker_service.h"
 #include "server/sim/simulator.h"
 
@@ -68,17 +71,6 @@ bool ReadPem(const std::string& path, std::string* out) {
   text << in.rdbuf();
   *out = text.str();
   return absl::StrContains(*out, "-----BEGIN ");
-}
-
-// Whether only this host can reach `address` (host:port).
-bool IsLoopbackAddress(const std::string& address) {
-  const size_t colon = address.rfind(':');
-  std::string host = colon == std::string::npos ? address : address.substr(0, colon);
-  if (absl::StartsWith(host, "[") && absl::EndsWith(host, "]")) {
-    host = host.substr(1, host.size() - 2);
-  }
-  return host == "localhost" || host == "::1" || absl::StartsWith(host, "127.") ||
-         absl::StartsWith(address, "unix:");
 }
 
 std::string ReadFile(const std::string& path) {
@@ -235,7 +227,7 @@ int Main(int argc, char** argv) {
     ssl.pem_key_cert_pairs.push_back({key, cert});
     ssl.pem_root_certs = ca;
     credentials = grpc::SslServerCredentials(ssl);
-  } else if (!IsLoopbackAddress(config.service.listen)) {
+  } else if (!service::IsLoopbackAddress(config.service.listen)) {
     if (!config.service.allow_insecure_remote) {
       return Fail(absl::StrCat("service.listen: ", config.service.listen,
                                " is reachable from other hosts and TLS is off: set service.tls, "
@@ -268,9 +260,29 @@ int Main(int argc, char** argv) {
   (void)grpc::health::v1::HealthCheckRequest::descriptor();
   grpc::EnableDefaultHealthCheckService(true);
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();
+  // Unix sockets (listen unix:PATH, unix_socket): refuse one another process
+  // listens on (gRPC would unlink it and take over its clients); a stale one
+  // left by a killed tetherd is replaced.
+  std::vector<std::string> socket_paths;
+  if (std::string path = service::UnixSocketPath(config.service.listen); !path.empty()) {
+    socket_paths.push_back(std::move(path));
+  }
+  if (!config.service.unix_socket.empty()) socket_paths.push_back(config.service.unix_socket);
+  for (const std::string& path : socket_paths) {
+    if (absl::Status s = service::CheckUnixSocketPath(path); !s.ok()) {
+      return Fail(std::string(s.message()));
+    }
+  }
   grpc::ServerBuilder builder;
   int port = 0;
   builder.AddListeningPort(config.service.listen, credentials, &port);
+  int unix_socket_port = 0;
+  if (!config.service.unix_socket.empty()) {
+    // Plaintext: it never leaves the host, and the file's mode says who may
+    // connect; tokens, when configured, are checked as on `listen`.
+    builder.AddListeningPort("unix:" + config.service.unix_socket,
+                             grpc::InsecureServerCredentials(), &unix_socket_port);
+  }
   // Bounded buffer memory and threads: a flood of clients gets
   // RESOURCE_EXHAUSTED, not the robot's memory.
   grpc::ResourceQuota quota("tetherd");
@@ -292,11 +304,30 @@ int Main(int argc, char** argv) {
   if (server == nullptr || port == 0) {
     return Fail(absl::StrCat("listen: cannot serve on ", config.service.listen));
   }
+  if (!config.service.unix_socket.empty() && unix_socket_port == 0) {
+    server->Shutdown();
+    return Fail(absl::StrCat("service.unix_socket: cannot serve on ", config.service.unix_socket));
+  }
+  for (const std::string& path : socket_paths) {
+    // Who may connect: connecting needs write permission on the file.
+    if (absl::Status s = service::SetUnixSocketMode(path, config.service.unix_socket_mode);
+        !s.ok()) {
+      server->Shutdown();
+      return Fail(std::string(s.message()));
+    }
+  }
   server->GetHealthCheckService()->SetServingStatus(true);
   server->GetHealthCheckService()->SetServingStatus(v1::Tracker::service_full_name(), true);
   (*engine)->Start();
-  std::cout << "tetherd: serving tether.v1 on " << config.service.listen << " (port " << port
-            << ", source " << (*engine)->Status().source << ")" << std::endl;
+  const std::string mode = absl::StrFormat("mode %04o", config.service.unix_socket_mode);
+  std::cout << "tetherd: serving tether.v1 on " << config.service.listen << " ("
+            << (service::UnixSocketPath(config.service.listen).empty() ? absl::StrCat("port ", port)
+                                                                        : mode)
+            << ", source " << (*engine)->Status().source << ")"
+            << (config.service.unix_socket.empty()
+                    ? ""
+                    : absl::StrCat(" and unix:", config.service.unix_socket, " (", mode, ")"))
+            << std::endl;
 
   // Shutdown: on a signal, or when the source ends with --exit_when_done.
   std::atomic<bool> stopping{false};

@@ -1,12 +1,14 @@
 """TLS, mutual TLS, bearer-token roles, and the loopback rule (docs/security.md)."""
 
 import os
+import signal
+import stat
 import subprocess
 
 import grpc
 import pytest
 
-from tether_client import TetherClient, tracker_pb2 as pb
+from tether_client import TetherClient, errors, tracker_pb2 as pb
 
 TOKENS = {"viewer": "viewer-token-0123456789", "controller": "controller-token-0123456789",
           "admin": "admin-token-0123456789"}
@@ -157,6 +159,63 @@ def test_without_tls_only_loopback_unless_told(start_tetherd, tmp_path):
     assert refused.wait(20) not in (None, 0)
     assert "service.listen: 0.0.0.0:0 is reachable from other hosts and TLS is off" in \
         refused.logs(), refused.logs()
+
+
+def test_unix_socket_serves_with_its_mode_and_is_not_taken_over(start_tetherd, tmp_path):
+    """unix:PATH: the socket file has service.unix_socket_mode, a client
+    streams poses through it, a second tetherd on the same path is refused
+    (gRPC would unlink the live socket), and one left by a killed tetherd is
+    replaced."""
+    path = tmp_path / "tetherd.sock"
+    listen = ["--listen", f"unix:{path}"]
+    first = start_tetherd(args=listen)
+    assert stat.S_ISSOCK(os.stat(path).st_mode)
+    assert stat.S_IMODE(os.stat(path).st_mode) == 0o660
+    with TetherClient(f"unix:{path}") as c:
+        c.wait_ready()
+        stream = c.stream_target_pose(timeout_s=10)
+        seqs = [next(stream).sequence for _ in range(5)]
+        stream.cancel()
+    assert seqs == sorted(seqs) and len(set(seqs)) == 5
+
+    second = start_tetherd(args=listen, wait=False)
+    assert second.wait(20) not in (None, 0)
+    assert f"service.listen: unix:{path}: another process is listening on it" in \
+        second.logs(), second.logs()
+    assert stat.S_ISSOCK(os.stat(path).st_mode)  # the first one's, untouched
+    with TetherClient(f"unix:{path}") as c:
+        c.wait_ready(timeout_s=5)
+
+    first.signal(signal.SIGKILL)
+    assert first.wait(10) is not None
+    assert path.exists()  # a stale socket: nobody listens
+    third = start_tetherd(args=listen, config='service:\n  unix_socket_mode: "0600"\n')
+    assert stat.S_IMODE(os.stat(path).st_mode) == 0o600
+    with TetherClient(f"unix:{path}") as c:
+        c.wait_ready(timeout_s=5)
+        assert c.system_status().source
+    third.stop()
+    assert not path.exists()  # removed on a clean shutdown
+
+
+def test_unix_socket_next_to_tls_with_tokens(start_tetherd, pki, tmp_path):
+    """service.unix_socket: a plaintext Unix-socket listener next to the TLS
+    port; the tokens' roles hold on both."""
+    path = tmp_path / "local.sock"
+    server = start_tetherd(config=secure_config(pki) + f"  unix_socket: {path}\n")
+    assert f"and unix:{path} (mode 0660)" in server.logs(), server.logs()
+    assert stat.S_IMODE(os.stat(path).st_mode) == 0o660
+    with TetherClient(f"unix:{path}", token=TOKENS["viewer"]) as viewer:
+        assert viewer.system_status().source
+        with pytest.raises(errors.PermissionDenied):
+            viewer.set_target("operators/sim-operator")
+    with TetherClient(f"unix:{path}") as anonymous:
+        with pytest.raises(errors.Unauthenticated):
+            anonymous.system_status()
+    tls = server.client(ca_file=str(pki / "ca.crt"), token=TOKENS["viewer"])
+    assert tls.system_status().source
+    server.stop()
+    assert not path.exists()
 
 
 def test_tokens_file_must_be_private(start_tetherd, tmp_path):

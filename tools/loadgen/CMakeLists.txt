@@ -33,6 +33,14 @@ if(TARGET tetherd)
             --warmup_s 1 --duration_s 2 --check --check_min_rate_hz 25
     WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
   set_tests_properties(tether_loadgen_smoke_cq_readers PROPERTIES LABELS load TIMEOUT 15)
+  # Over a Unix socket (--spawn_listen unix; service.listen unix:PATH): the
+  # same checks, and the server's pid found by the socket (/proc/net/unix).
+  add_test(NAME tether_loadgen_smoke_unix
+    COMMAND tether_loadgen --spawn_server $<TARGET_FILE:tetherd> --spawn_listen unix
+            --subscribers 5 --stalled 1 --stalled_bdp_probe=false --warmup_s 1 --duration_s 2
+            --check --check_min_rate_hz 25
+    WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+  set_tests_properties(tether_loadgen_smoke_unix PROPERTIES LABELS load TIMEOUT 15)
   # Pinned (--server_cpus, --cpus; CPU 0 exists everywhere): --check fails
   # unless the kernel reports the affinity asked for.
   add_test(NAME tether_loadgen_smoke_pinned

@@ -5,6 +5,7 @@
 //   tether_loadgen --spawn_server build/server/main/tetherd [--spawn_config FILE] ...
 //   tether_loadgen ... --stalled 100 --stalled_frozen
 //   tether_loadgen --spawn_server ... --server_cpus 0 --cpus 1
+//   tether_loadgen --spawn_server ... --spawn_listen unix   (or --target unix:PATH)
 //
 // Every subscriber is a gRPC callback-API reactor (ClientReadReactor): no
 // thread per subscriber; gRPC's own callback threads run them. With
@@ -35,7 +36,7 @@
 // /proc/PID/stat, utime+stime) and memory (VmRSS, VmHWM from
 // /proc/PID/status), sampled once a second. The server's pid is --server_pid,
 // the child started by --spawn_server, or the process listening on the
-// target's TCP port. Exit status: 0, or 1 on an error or a failed --check.
+// target's TCP port or Unix socket. Exit status: 0, or 1 on an error or a failed --check.
 //
 // --cpus and --server_cpus pin this process and the spawned server to CPU
 // sets of their own (sched_setaffinity): on one machine the two otherwise
@@ -57,6 +58,7 @@
 #include <chrono>
 #include <cinttypes>
 #include <cmath>
+#include <cerrno>
 #include <condition_variable>
 #include <cstdio>
 #include <cstdlib>
@@ -78,7 +80,7 @@
 #include "grpcpp/grpcpp.h"
 #include "tether/v1/tracker.grpc.pb.h"
 
-ABSL_FLAG(std::string, target, "127.0.0.1:50051", "tetherd address (HOST:PORT)");
+ABSL_FLAG(std::string, target, "127.0.0.1:50051", "tetherd address (HOST:PORT or unix:PATH)");
 ABSL_FLAG(int, subscribers, 10, "subscribers that read every pose");
 ABSL_FLAG(int, stalled, 0, "extra subscribers that open the stream and never read");
 ABSL_FLAG(double, duration_s, 10, "measurement window [s]");
@@ -86,12 +88,16 @@ ABSL_FLAG(double, warmup_s, 1, "time after the streams are open before measuring
 ABSL_FLAG(double, max_rate_hz, 0, "StreamTargetPoseRequest.max_rate_hz (0 = every update)");
 ABSL_FLAG(bool, include_sources, false, "StreamTargetPoseRequest.include_sources");
 ABSL_FLAG(int, channels, 0, "connections for the reading subscribers (0 = one each)");
-ABSL_FLAG(int, server_pid, 0, "the server's pid (0 = --spawn_server's child, or found by port)");
+ABSL_FLAG(int, server_pid, 0,
+          "the server's pid (0 = --spawn_server's child, or found by port or socket path)");
 ABSL_FLAG(std::string, json, "", "also write the results as JSON to this file ('-' = stdout)");
 ABSL_FLAG(std::string, spawn_server, "",
           "start this tetherd binary on a free loopback port (overrides --target) and stop it "
           "at the end");
 ABSL_FLAG(std::string, spawn_config, "", "--config for the spawned tetherd");
+ABSL_FLAG(std::string, spawn_listen, "tcp",
+          "with --spawn_server: 'tcp' (a free loopback port) or 'unix' (a Unix socket in a "
+          "fresh directory under TMPDIR, removed at the end)");
 ABSL_FLAG(bool, stalled_frozen, false,
           "run the --stalled subscribers in a child process that stops itself (SIGSTOP) once "
           "its streams are open, so that nothing reads their sockets");
@@ -119,7 +125,8 @@ ABSL_FLAG(bool, stalled_bdp_probe, true,
           "nobody reads for minutes; off, the window stays 64 KB and fills in about 2 s");
 ABSL_FLAG(bool, check, false,
           "exit 1 unless every stream opened, every reading subscriber received poses, and the "
-          "latencies and server figures are sane (smoke test)");
+          "latencies and server figures are sane, and a spawned server is the process found "
+          "listening on the target (smoke test)");
 ABSL_FLAG(double, check_min_rate_hz, 1, "with --check: the lowest acceptable per-subscriber rate");
 
 namespace {
@@ -363,15 +370,8 @@ std::vector<std::string> SocketInodes(int pid) {
   return inodes;
 }
 
-// The pid of the process with a listening TCP socket on `port`, or 0.
-int FindPidByPort(int port) {
-  std::vector<std::string> listening;
-  for (const TcpRow& row : ReadTcpTables()) {
-    const size_t colon = row.local.rfind(':');
-    if (colon == std::string::npos || row.state != "0A") continue;
-    if (std::stoi(row.local.substr(colon + 1), nullptr, 16) == port) listening.push_back(row.inode);
-  }
-  if (listening.empty()) return 0;
+// The pid of a process that has one of the sockets `inodes` open, or 0.
+int FindPidBySocketInodes(const std::vector<std::string>& inodes) {
   DIR* proc = opendir("/proc");
   if (proc == nullptr) return 0;
   int found = 0;
@@ -381,11 +381,36 @@ int FindPidByPort(int port) {
     const int pid = std::atoi(e->d_name);
     if (pid <= 0) continue;
     for (const std::string& inode : SocketInodes(pid)) {
-      if (std::find(listening.begin(), listening.end(), inode) != listening.end()) found = pid;
+      if (std::find(inodes.begin(), inodes.end(), inode) != inodes.end()) found = pid;
     }
   }
   closedir(proc);
   return found;
+}
+
+// The pid of the process with a listening TCP socket on `port`, or 0.
+int FindPidByPort(int port) {
+  std::vector<std::string> listening;
+  for (const TcpRow& row : ReadTcpTables()) {
+    const size_t colon = row.local.rfind(':');
+    if (colon == std::string::npos || row.state != "0A") continue;
+    if (std::stoi(row.local.substr(colon + 1), nullptr, 16) == port) listening.push_back(row.inode);
+  }
+  return listening.empty() ? 0 : FindPidBySocketInodes(listening);
+}
+
+int FindPidByUnixPath(const std::string& path) {
+  std::vector<std::string> listening;
+  std::ifstream in("/proc/net/unix");
+  std::string line;
+  std::getline(in, line);  // header
+  while (std::getline(in, line)) {
+    std::istringstream fields(line);
+    std::string num, refs, protocol, flags, type, state, inode, socket_path;
+    fields >> num >> refs >> protocol >> flags >> type >> state >> inode >> socket_path;
+    if (socket_path == path && flags == "00010000") listening.push_back(inode);
+  }
+  return listening.empty() ? 0 : FindPidBySocketInodes(listening);
 }
 
 int FreeLoopbackPort() {
@@ -670,13 +695,39 @@ int main(int argc, char** argv) {
   std::string target = absl::GetFlag(FLAGS_target);
   pid_t child = 0;
   int server_pid = absl::GetFlag(FLAGS_server_pid);
-  if (const std::string bin = absl::GetFlag(FLAGS_spawn_server); !bin.empty()) {
-    const int port = FreeLoopbackPort();
-    if (port == 0) {
-      std::fprintf(stderr, "tether_loadgen: no free loopback port\n");
-      return 1;
+  const std::string spawn_listen = absl::GetFlag(FLAGS_spawn_listen);
+  if (spawn_listen != "tcp" && spawn_listen != "unix") {
+    std::fprintf(stderr, "tether_loadgen: --spawn_listen: expected tcp or unix, got '%s'\n",
+                 spawn_listen.c_str());
+    return 1;
+  }
+  std::string socket_dir;  // --spawn_listen unix: removed at the end
+  struct SocketDirRemover {
+    const std::string& dir;
+    ~SocketDirRemover() {
+      if (dir.empty()) return;
+      unlink((dir + "/tetherd.sock").c_str());
+      rmdir(dir.c_str());
     }
-    target = "127.0.0.1:" + std::to_string(port);
+  } socket_dir_remover{socket_dir};
+  if (const std::string bin = absl::GetFlag(FLAGS_spawn_server); !bin.empty()) {
+    if (spawn_listen == "unix") {
+      const char* tmp = std::getenv("TMPDIR");
+      std::string pattern = std::string(tmp != nullptr && *tmp ? tmp : "/tmp") + "/tether-loadgen-XXXXXX";
+      if (mkdtemp(pattern.data()) == nullptr) {
+        std::fprintf(stderr, "tether_loadgen: mkdtemp %s: %s\n", pattern.c_str(), std::strerror(errno));
+        return 1;
+      }
+      socket_dir = pattern;
+      target = "unix:" + socket_dir + "/tetherd.sock";
+    } else {
+      const int port = FreeLoopbackPort();
+      if (port == 0) {
+        std::fprintf(stderr, "tether_loadgen: no free loopback port\n");
+        return 1;
+      }
+      target = "127.0.0.1:" + std::to_string(port);
+    }
     child = Spawn(bin, target, absl::GetFlag(FLAGS_spawn_config),
                   server_cpus_flag.empty() ? nullptr : &server_cpus);
     if (server_pid == 0) server_pid = child;
@@ -713,9 +764,20 @@ int main(int argc, char** argv) {
       return fail("cannot connect to " + target + " within 30 s");
     }
   }
-  if (server_pid == 0) {
+  // The process listening on the target (its TCP port or Unix socket).
+  const int listening_pid = [&target] {
+    if (target.rfind("unix:", 0) == 0) {
+      std::string path = target.substr(5);
+      if (path.rfind("//", 0) == 0) path = path.substr(2);  // unix:///abs
+      return FindPidByUnixPath(path);
+    }
     const size_t colon = target.rfind(':');
-    if (colon != std::string::npos) server_pid = FindPidByPort(std::atoi(target.c_str() + colon + 1));
+    return colon == std::string::npos ? 0 : FindPidByPort(std::atoi(target.c_str() + colon + 1));
+  }();
+  if (server_pid == 0) server_pid = listening_pid;
+  if (absl::GetFlag(FLAGS_check) && child != 0 && listening_pid != child) {
+    return fail("the process listening on " + target + " is pid " + std::to_string(listening_pid) +
+                ", not the spawned tetherd (" + std::to_string(child) + ")");
   }
   if (stalled_frozen && n_stalled_total > 0) {
     frozen = SpawnFrozenStalled(target, n_stalled_total, absl::GetFlag(FLAGS_max_rate_hz),

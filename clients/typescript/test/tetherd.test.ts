@@ -296,3 +296,27 @@ describe("against tetherd", { skip }, () => {
     }
   });
 });
+
+// A controller on the robot's own computer: tetherd's Unix socket
+// (service.unix_socket) serves the pose stream as its TCP port does.
+describe("against tetherd over its Unix socket", { skip }, () => {
+  test("target pose stream over unix:PATH", async () => {
+    const dir = fs.mkdtempSync(path.join(os.tmpdir(), "tether-ts-unix-"));
+    const sock = path.join(dir, "tetherd.sock");
+    const config = path.join(dir, "tetherd.yaml");
+    fs.writeFileSync(config, `service:\n  unix_socket: ${sock}\n`);
+    const server = await startTetherd(undefined, ["--config", config]);
+    const client = await TetherClient.connect(`unix:${sock}`, { deadlineMs: 10_000 });
+    try {
+      assert.equal(fs.statSync(sock).mode & 0o777, 0o660);
+      const poses = await client.streamTargetPose().take(5);
+      assert.equal(poses.length, 5);
+      for (let i = 1; i < poses.length; i++) assert.ok(poses[i].sequence > poses[i - 1].sequence);
+      assert.ok(poses.every((p) => p.frame === "robot"));
+    } finally {
+      client.close();
+      await server.stop();
+      fs.rmSync(dir, { recursive: true, force: true });
+    }
+  });
+});
