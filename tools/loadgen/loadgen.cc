@@ -803,18 +803,16 @@ int main(int argc, char** argv) {
   // Readers first (callback or completion-queue), then the stalled ones.
   std::vector<std::unique_ptr<Subscriber>> subs;         // callback readers, then stalled
   std::vector<std::unique_ptr<CqSubscriber>> cq_subs;    // completion-queue readers
-  std::vector<std::unique_ptr<grpc::CompletionQueue>> queues;
+  std::vector<std::unique_ptr<grpc::CompletionQueue>> queues;  // --reader_api cq: one per thread
+  for (int k = 0; use_cq && k < reader_threads; ++k) {
+    queues.push_back(std::make_unique<grpc::CompletionQueue>());
+  }
   std::vector<std::thread> queue_threads;
   std::vector<ReadStats*> readers;
   const size_t per_reader = static_cast<size_t>((warmup_s + duration_s) * 200);
   for (int i = 0; i < n_active; ++i) {
     tv1::Tracker::Stub* stub = stubs[i % n_reader_channels].get();
     if (use_cq) {
-      if (queues.empty()) {
-        for (int k = 0; k < reader_threads; ++k) {
-          queues.push_back(std::make_unique<grpc::CompletionQueue>());
-        }
-      }
       cq_subs.push_back(std::make_unique<CqSubscriber>(on_done));
       cq_subs.back()->Reserve(per_reader);
       cq_subs.back()->Start(stub, req, queues[i % queues.size()].get());
