@@ -265,13 +265,18 @@ int Main(int argc, char** argv) {
   // left by a killed tetherd is replaced.
   std::vector<std::string> socket_paths;
   if (std::string path = service::UnixSocketPath(config.service.listen); !path.empty()) {
-    socket_paths.push_back(std::move(path));
-  }
-  if (!config.service.unix_socket.empty()) socket_paths.push_back(config.service.unix_socket);
-  for (const std::string& path : socket_paths) {
-    if (absl::Status s = service::CheckUnixSocketPath(path); !s.ok()) {
+    if (absl::Status s = service::CheckUnixSocketPath(path, "service.listen"); !s.ok()) {
       return Fail(std::string(s.message()));
     }
+    socket_paths.push_back(std::move(path));
+  }
+  if (!config.service.unix_socket.empty()) {
+    if (absl::Status s = service::CheckUnixSocketPath(config.service.unix_socket,
+                                                      "service.unix_socket");
+        !s.ok()) {
+      return Fail(std::string(s.message()));
+    }
+    socket_paths.push_back(config.service.unix_socket);
   }
   grpc::ServerBuilder builder;
   int port = 0;
@@ -301,12 +306,15 @@ int Main(int argc, char** argv) {
   }
   builder.RegisterService(&tracker);
   std::unique_ptr<grpc::Server> server = builder.BuildAndStart();
-  if (server == nullptr || port == 0) {
-    return Fail(absl::StrCat("listen: cannot serve on ", config.service.listen));
-  }
-  if (!config.service.unix_socket.empty() && unix_socket_port == 0) {
-    server->Shutdown();
-    return Fail(absl::StrCat("service.unix_socket: cannot serve on ", config.service.unix_socket));
+  if (server == nullptr || port == 0 ||
+      (!config.service.unix_socket.empty() && unix_socket_port == 0)) {
+    // gRPC starts all of its ports or none, and logs the reason above.
+    if (server != nullptr) server->Shutdown();
+    return Fail(config.service.unix_socket.empty()
+                    ? absl::StrCat("listen: cannot serve on ", config.service.listen)
+                    : absl::StrCat("service.listen, service.unix_socket: cannot serve on ",
+                                   config.service.listen, " and unix:",
+                                   config.service.unix_socket, " (gRPC's reason is above)"));
   }
   for (const std::string& path : socket_paths) {
     // Who may connect: connecting needs write permission on the file.

@@ -32,8 +32,8 @@ std::string UnixSocketPath(const std::string& address) {
   return path;
 }
 
-absl::Status CheckUnixSocketPath(const std::string& path) {
-  const std::string where = absl::StrCat("service.listen: unix:", path);
+absl::Status CheckUnixSocketPath(const std::string& path, const std::string& field) {
+  const std::string where = absl::StrCat(field, ": unix:", path);
   sockaddr_un addr{};
   if (path.empty() || path.size() >= sizeof(addr.sun_path)) {
     return absl::FailedPreconditionError(

@@ -18,13 +18,14 @@ bool IsLoopbackAddress(const std::string& address);
 // for any other address.
 std::string UnixSocketPath(const std::string& address);
 
-// Before listening on a Unix socket at `path`: OK when nothing is there or a
-// socket is there that nobody listens on (left by a process that was
-// killed; gRPC replaces it). FailedPrecondition, naming service.listen and
-// the path, when the directory is missing, when something other than a
-// socket is there, or when a process is listening on it (a second tetherd
-// would otherwise unlink the first one's socket and take its clients).
-absl::Status CheckUnixSocketPath(const std::string& path);
+// Before listening on a Unix socket at `path` (configured as `field`,
+// e.g. "service.unix_socket"): OK when nothing is there or a socket is there
+// that nobody listens on (left by a process that was killed; gRPC replaces
+// it). FailedPrecondition, naming the field and the path, when the
+// directory is missing, when something other than a socket is there, or
+// when a process is listening on it (a second tetherd would otherwise
+// unlink the first one's socket and take its clients).
+absl::Status CheckUnixSocketPath(const std::string& path, const std::string& field);
 
 // Sets the socket file's permission bits (e.g. 0660: the owner and the
 // group may connect; connecting needs write permission). Error naming

@@ -72,12 +72,13 @@ TEST(ListenAddressTest, NothingThereOrAStaleSocketIsFine) {
   TempDir dir;
   ASSERT_FALSE(dir.path().empty());
   const std::string path = dir.path() + "/s";
-  EXPECT_TRUE(CheckUnixSocketPath(path).ok());
+  EXPECT_TRUE(CheckUnixSocketPath(path, "service.unix_socket").ok());
   // Bound but not listening: connect() is refused, as for the socket of a
   // process that was killed.
   const int fd = BoundSocket(path, /*listen=*/false);
   ASSERT_GE(fd, 0);
-  EXPECT_TRUE(CheckUnixSocketPath(path).ok()) << CheckUnixSocketPath(path);
+  const absl::Status stale = CheckUnixSocketPath(path, "service.unix_socket");
+  EXPECT_TRUE(stale.ok()) << stale;
   close(fd);
 }
 
@@ -86,26 +87,26 @@ TEST(ListenAddressTest, ALiveListenerIsRefused) {
   const std::string path = dir.path() + "/s";
   const int fd = BoundSocket(path, /*listen=*/true);
   ASSERT_GE(fd, 0);
-  const absl::Status status = CheckUnixSocketPath(path);
+  const absl::Status status = CheckUnixSocketPath(path, "service.unix_socket");
   EXPECT_EQ(status.code(), absl::StatusCode::kFailedPrecondition);
-  EXPECT_THAT(status.message(), HasSubstr("service.listen: unix:" + path));
+  EXPECT_THAT(status.message(), HasSubstr("service.unix_socket: unix:" + path));
   EXPECT_THAT(status.message(), HasSubstr("another process is listening"));
   close(fd);
   // Closed: the file stays, nobody listens, and it may be replaced.
-  EXPECT_TRUE(CheckUnixSocketPath(path).ok());
+  EXPECT_TRUE(CheckUnixSocketPath(path, "service.unix_socket").ok());
 }
 
 TEST(ListenAddressTest, ARegularFileOrAMissingDirectoryIsRefused) {
   TempDir dir;
   const std::string file = dir.path() + "/f";
   std::ofstream(file) << "not a socket";
-  absl::Status status = CheckUnixSocketPath(file);
+  absl::Status status = CheckUnixSocketPath(file, "service.unix_socket");
   EXPECT_EQ(status.code(), absl::StatusCode::kFailedPrecondition);
   EXPECT_THAT(status.message(), HasSubstr("something other than a socket"));
-  status = CheckUnixSocketPath(dir.path() + "/missing/s");
+  status = CheckUnixSocketPath(dir.path() + "/missing/s", "service.unix_socket");
   EXPECT_EQ(status.code(), absl::StatusCode::kFailedPrecondition);
   EXPECT_THAT(status.message(), HasSubstr("does not exist"));
-  status = CheckUnixSocketPath("/" + std::string(200, 'x'));
+  status = CheckUnixSocketPath("/" + std::string(200, 'x'), "service.listen");
   EXPECT_THAT(status.message(), HasSubstr("1-107 characters"));
 }
 

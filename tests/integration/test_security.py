@@ -218,6 +218,18 @@ def test_unix_socket_next_to_tls_with_tokens(start_tetherd, pki, tmp_path):
     assert not path.exists()
 
 
+def test_unix_socket_that_cannot_be_served_fails_start_up(start_tetherd, tmp_path):
+    missing = tmp_path / "no-such-dir" / "tetherd.sock"
+    server = start_tetherd(config=f"service:\n  unix_socket: {missing}\n", wait=False)
+    assert server.wait(20) not in (None, 0)
+    assert f"service.unix_socket: unix:{missing}: the directory {missing.parent} does not exist" in \
+        server.logs(), server.logs()
+    # Binding fails after the checks (no socket may be made in /proc): both addresses named.
+    server = start_tetherd(config="service:\n  unix_socket: /proc/tether-test.sock\n", wait=False)
+    assert server.wait(20) not in (None, 0)
+    assert "service.listen, service.unix_socket: cannot serve on" in server.logs(), server.logs()
+
+
 def test_tokens_file_must_be_private(start_tetherd, tmp_path):
     tokens = tmp_path / "tokens"
     tokens.write_text("admin admin-token-0123456789\n")
