@@ -263,20 +263,20 @@ int Main(int argc, char** argv) {
   // Unix sockets (listen unix:PATH, unix_socket): refuse one another process
   // listens on (gRPC would unlink it and take over its clients); a stale one
   // left by a killed tetherd is replaced.
-  std::vector<std::string> socket_paths;
-  if (std::string path = service::UnixSocketPath(config.service.listen); !path.empty()) {
-    if (absl::Status s = service::CheckUnixSocketPath(path, "service.listen"); !s.ok()) {
-      return Fail(std::string(s.message()));
-    }
-    socket_paths.push_back(std::move(path));
-  }
+  struct UnixSocket {
+    std::string path;
+    const char* field;
+  };
+  std::vector<UnixSocket> unix_sockets;
+  const std::string listen_path = service::UnixSocketPath(config.service.listen);
+  if (!listen_path.empty()) unix_sockets.push_back({listen_path, "service.listen"});
   if (!config.service.unix_socket.empty()) {
-    if (absl::Status s = service::CheckUnixSocketPath(config.service.unix_socket,
-                                                      "service.unix_socket");
-        !s.ok()) {
+    unix_sockets.push_back({config.service.unix_socket, "service.unix_socket"});
+  }
+  for (const UnixSocket& socket : unix_sockets) {
+    if (absl::Status s = service::CheckUnixSocketPath(socket.path, socket.field); !s.ok()) {
       return Fail(std::string(s.message()));
     }
-    socket_paths.push_back(config.service.unix_socket);
   }
   grpc::ServerBuilder builder;
   int port = 0;
@@ -316,9 +316,9 @@ int Main(int argc, char** argv) {
                                    config.service.listen, " and unix:",
                                    config.service.unix_socket, " (gRPC's reason is above)"));
   }
-  for (const std::string& path : socket_paths) {
+  for (const UnixSocket& socket : unix_sockets) {
     // Who may connect: connecting needs write permission on the file.
-    if (absl::Status s = service::SetUnixSocketMode(path, config.service.unix_socket_mode);
+    if (absl::Status s = service::SetUnixSocketMode(socket.path, config.service.unix_socket_mode);
         !s.ok()) {
       server->Shutdown();
       return Fail(std::string(s.message()));
@@ -329,8 +329,7 @@ int Main(int argc, char** argv) {
   (*engine)->Start();
   const std::string mode = absl::StrFormat("mode %04o", config.service.unix_socket_mode);
   std::cout << "tetherd: serving tether.v1 on " << config.service.listen << " ("
-            << (service::UnixSocketPath(config.service.listen).empty() ? absl::StrCat("port ", port)
-                                                                        : mode)
+            << (listen_path.empty() ? absl::StrCat("port ", port) : mode)
             << ", source " << (*engine)->Status().source << ")"
             << (config.service.unix_socket.empty()
                     ? ""

@@ -713,9 +713,11 @@ int main(int argc, char** argv) {
   if (const std::string bin = absl::GetFlag(FLAGS_spawn_server); !bin.empty()) {
     if (spawn_listen == "unix") {
       const char* tmp = std::getenv("TMPDIR");
-      std::string pattern = std::string(tmp != nullptr && *tmp ? tmp : "/tmp") + "/tether-loadgen-XXXXXX";
+      std::string pattern =
+          std::string(tmp != nullptr && *tmp ? tmp : "/tmp") + "/tether-loadgen-XXXXXX";
       if (mkdtemp(pattern.data()) == nullptr) {
-        std::fprintf(stderr, "tether_loadgen: mkdtemp %s: %s\n", pattern.c_str(), std::strerror(errno));
+        std::fprintf(stderr, "tether_loadgen: mkdtemp %s: %s\n", pattern.c_str(),
+                     std::strerror(errno));
         return 1;
       }
       socket_dir = pattern;
