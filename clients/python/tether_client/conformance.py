@@ -248,7 +248,12 @@ def check_ok(response, expect):
                 raise CaseFailed(f"sequence steps {steps}, want one of at least {want}")
         elif key == "covariance_positive_definite":
             if want:
-                for i, m in enumerate(_messages(response, key)):
+                # A pose without a position (searching, lost) has no covariance.
+                messages = _messages(response, key)
+                positioned = [(i, m) for i, m in enumerate(messages) if m.HasField("position_m")]
+                if not positioned:
+                    raise CaseFailed(f"none of the {len(messages)} messages has a position")
+                for i, m in positioned:
                     c = m.position_covariance_m2
                     if not (c.xx > 0 and c.yy > 0 and c.xx * c.yy - c.xy * c.xy > 0):
                         raise CaseFailed(f"position_covariance_m2 of message {i} is not positive "

@@ -281,8 +281,14 @@ class Runner {
         }
         case "covariance_positive_definite": {
           if (want !== true) break;
-          (result.messages ?? [result.message]).forEach((m, i) => {
+          // A pose without a position (searching, lost) has no covariance.
+          const messages = result.messages ?? [result.message];
+          if (!messages.some((m) => (m as TargetPose).positionM)) {
+            throw new CaseFailure(`none of the ${messages.length} messages has a position`);
+          }
+          messages.forEach((m, i) => {
             const p = m as TargetPose;
+            if (!p.positionM) return;
             const c = p.positionCovarianceM2;
             if (!c || !(c.xx > 0 && c.yy > 0 && c.xx * c.yy - c.xy * c.xy > 0)) {
               throw new CaseFailure(`message ${i} (sequence ${p.sequence}, ${targetStateToJSON(p.state)}): ` +

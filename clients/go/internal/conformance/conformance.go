@@ -445,12 +445,21 @@ func (r *Runner) check(expect map[string]json.RawMessage, o outcome, callErr err
 		}
 	}
 	if v, ok := get("covariance_positive_definite"); ok && v == true {
+		// A pose without a position (searching, lost) has no covariance.
+		positioned := 0
 		for i, m := range o.stream {
 			p, _ := m.(*tetherpb.TargetPose)
+			if p.GetPositionM() == nil {
+				continue
+			}
+			positioned++
 			c := p.GetPositionCovarianceM2()
 			if c == nil || !(c.Xx > 0 && c.Yy > 0 && c.Xx*c.Yy-c.Xy*c.Xy > 0) {
 				return fmt.Errorf("message %d: position_covariance_m2 %v is not positive definite", i, c)
 			}
+		}
+		if positioned == 0 {
+			return fmt.Errorf("none of the %d messages has a position", len(o.stream))
 		}
 	}
 	return nil

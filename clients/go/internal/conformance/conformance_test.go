@@ -70,6 +70,7 @@ func poses(seqs ...uint64) []proto.Message {
 	var out []proto.Message
 	for _, q := range seqs {
 		out = append(out, &tetherpb.TargetPose{Sequence: q, Frame: "robot",
+			PositionM:            &tetherpb.Point2{X: 2, Y: 0.5},
 			PositionCovarianceM2: &tetherpb.Covariance2{Xx: 0.01, Xy: 0.001, Yy: 0.02}})
 	}
 	return out
@@ -80,6 +81,8 @@ func TestExpectations(t *testing.T) {
 	target := outcome{msg: &tetherpb.Target{Operator: "operators/x-abc", State: tetherpb.TargetState_TARGET_STATE_TRACKING}}
 	flat := poses(1, 2)
 	flat[1].(*tetherpb.TargetPose).PositionCovarianceM2 = &tetherpb.Covariance2{Xx: 1, Xy: 1, Yy: 1}
+	// A pose while searching has neither a position nor a covariance.
+	searching := append(poses(1), &tetherpb.TargetPose{Sequence: 2, Frame: "robot"})
 	for i, tc := range []struct {
 		expect string
 		o      outcome
@@ -111,6 +114,8 @@ func TestExpectations(t *testing.T) {
 		{`{"ok": true, "fields_every": {"frame": "odom"}}`, outcome{stream: poses(1, 2)}, nil, false},
 		{`{"ok": true, "covariance_positive_definite": true}`, outcome{stream: poses(1, 2)}, nil, true},
 		{`{"ok": true, "covariance_positive_definite": true}`, outcome{stream: flat}, nil, false},
+		{`{"ok": true, "covariance_positive_definite": true}`, outcome{stream: searching}, nil, true},
+		{`{"ok": true, "covariance_positive_definite": true}`, outcome{stream: poses(1)[:0]}, nil, false},
 		{`{"ok": true, "contains_operator": "operators/a"}`,
 			outcome{operator: []*tetherpb.Operator{{Name: "operators/b"}, {Name: "operators/a"}}}, nil, true},
 		{`{"ok": true, "contains_operator": "operators/c"}`,
