@@ -70,6 +70,14 @@ set(integration_env
 if(TARGET tether)
   list(APPEND integration_env "TETHER_CLI=$<TARGET_FILE:tether>")
 endif()
+# Preset tsan: tetherd's accesses inside Debian's uninstrumented libraries
+# (gRPC's core, protobuf) are not checked; without this every served call
+# gives reports between libgrpc's allocations and its memcpys, which TSan
+# cannot order (docs/decisions/0009). The project's code is still checked.
+if(TETHER_SANITIZER STREQUAL "tsan")
+  set(TETHER_TSAN_SERVICE_ENV "TSAN_OPTIONS=$ENV{TSAN_OPTIONS}:ignore_noninstrumented_modules=1")
+  list(APPEND integration_env "${TETHER_TSAN_SERVICE_ENV}")
+endif()
 
 add_test(NAME integration
   COMMAND ${TETHER_TEST_PYTHON} -m pytest -q -p no:cacheprovider
@@ -78,7 +86,7 @@ add_test(NAME integration
 set_tests_properties(integration PROPERTIES
   ENVIRONMENT "${integration_env}"
   FIXTURES_REQUIRED tether_python_stubs
-  TIMEOUT 300
+  TIMEOUT 600
   # The suite measures stream rates: keep other tests off the two cores.
   RUN_SERIAL TRUE
   LABELS integration)

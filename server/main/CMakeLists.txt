@@ -26,6 +26,14 @@ endif()
 
 # `tetherd`: the service.
 add_executable(tetherd tetherd_main.cc)
+# Preset tsan: the happens-before edges that Debian's uninstrumented gRPC
+# hides (tests/sanitizers/tsan_grpc_sync.cc, docs/decisions/0009); first, so
+# that it comes before libgrpc++ and libgrpc in DT_NEEDED and interposes them.
+if(TETHER_SANITIZER STREQUAL "tsan")
+  add_library(tether_tsan_grpc_sync SHARED ${PROJECT_SOURCE_DIR}/tests/sanitizers/tsan_grpc_sync.cc)
+  target_link_libraries(tether_tsan_grpc_sync PRIVATE gRPC::grpc++ ${CMAKE_DL_LIBS})
+  target_link_libraries(tetherd PRIVATE tether_tsan_grpc_sync)
+endif()
 target_link_libraries(tetherd PRIVATE tether_service tether_engine tether_config tether_identity
   tether_perception
   gRPC::grpc++_reflection absl::flags absl::flags_parse absl::flags_usage)
