@@ -195,6 +195,12 @@ struct TrackingConfig {
   // this many standing episodes. 0 = fixed (the default: decisions/0018 has
   // the figures for 0.5-4).
   double imm_standing_sojourn_prior_episodes = 0.0;
+  // > 0: after this long in a standing episode the standing sojourn is
+  // imm_standing_long_sojourn_s instead of imm_standing_sojourn_s: a person
+  // who has stood a while is in a long stop (tracking::MotionMode::
+  // long_stand_after_s, decisions/0022).
+  double imm_standing_long_after_s = 3.5;
+  double imm_standing_long_sojourn_s = 24.0;
   // Out of the camera's view, a person it last saw standing may stop again
   // after starting to walk: the walking modes switch back into the standing
   // mode at their usual rates (tracking::MotionMode::reentered_out_of_view).

@@ -764,6 +764,8 @@ tracking:
   imm_standing_position_psd: 0.0004
   imm_standing_sojourn_s: 6
   imm_standing_sojourn_prior_episodes: 2
+  imm_standing_long_after_s: 0
+  imm_standing_long_sojourn_s: 30
   imm_standing_reentered_out_of_view: false
   imm_smooth: false
   imm_smooth_accel_psd: 0.002
@@ -787,6 +789,10 @@ identity:
   EXPECT_DOUBLE_EQ(c->tracking.imm_standing_sojourn_s, 6.0);
   EXPECT_DOUBLE_EQ(c->tracking.imm_standing_sojourn_prior_episodes, 2.0);
   EXPECT_DOUBLE_EQ(DefaultConfig().tracking.imm_standing_sojourn_prior_episodes, 0.0);
+  EXPECT_DOUBLE_EQ(c->tracking.imm_standing_long_after_s, 0.0);
+  EXPECT_DOUBLE_EQ(c->tracking.imm_standing_long_sojourn_s, 30.0);
+  EXPECT_DOUBLE_EQ(DefaultConfig().tracking.imm_standing_long_after_s, 3.5);
+  EXPECT_DOUBLE_EQ(DefaultConfig().tracking.imm_standing_long_sojourn_s, 24.0);
   EXPECT_FALSE(c->tracking.imm_standing_reentered_out_of_view);
   EXPECT_TRUE(DefaultConfig().tracking.imm_standing_reentered_out_of_view);
   EXPECT_FALSE(c->tracking.imm_smooth);
@@ -803,6 +809,10 @@ identity:
   EXPECT_THAT(Problems("tracking: {imm_standing_sojourn_prior_episodes: -1}\n"),
               ElementsAre(Problem(1, 49, "tracking.imm_standing_sojourn_prior_episodes",
                                   "must be >= 0")));
+  EXPECT_THAT(Problems("tracking: {imm_standing_long_after_s: -2}\n"),
+              ElementsAre(Problem(1, 39, "tracking.imm_standing_long_after_s", "must be >= 0")));
+  EXPECT_THAT(Problems("tracking: {imm_standing_long_sojourn_s: 0}\n"),
+              ElementsAre(Problem(1, 41, "tracking.imm_standing_long_sojourn_s", "must be > 0")));
   EXPECT_THAT(Problems("simulator: {body_sway: maybe}\n"),
               ElementsAre(Problem(1, 24, "simulator.body_sway", "expected true or false")));
   EXPECT_DOUBLE_EQ(c->identity.face_threshold, 0.4);

@@ -112,7 +112,10 @@ void ImmFilter::Predict(double dt_s, bool quiet_observable) {
     filters_ = std::move(mixed);
     mu_ = c;
   }
-  if (in_standing_episode_ && dt_s > 0.0) standing_exposure_s_ += dt_s;
+  if (in_standing_episode_ && dt_s > 0.0) {
+    standing_exposure_s_ += dt_s;
+    episode_elapsed_s_ += dt_s;
+  }
   for (size_t j = 0; j < n; ++j) {
     if (modes_[j].standing) {
       filters_[j].PredictStanding(dt_s, modes_[j].standing_position_psd);
@@ -198,6 +201,7 @@ absl::StatusOr<UpdateResult> ImmFilter::UpdateModes(UpdateFn update, bool reweig
     const double standing = StandingShare(mu_);
     if (!in_standing_episode_ && standing >= kStandingEpisodeStart) {
       in_standing_episode_ = true;
+      episode_elapsed_s_ = 0.0;
     } else if (in_standing_episode_ && standing < kStandingEpisodeEnd) {
       in_standing_episode_ = false;
       ++standing_episodes_ended_;
@@ -304,6 +308,10 @@ bool ImmFilter::CameraConfirmedStanding() const {
 
 double ImmFilter::sojourn_s(size_t j) const {
   const MotionMode& m = modes_[j];
+  if (m.standing && m.long_stand_after_s > 0.0 && in_standing_episode_ &&
+      episode_elapsed_s_ >= m.long_stand_after_s) {
+    return m.long_stand_sojourn_s;
+  }
   if (!m.standing || !(m.sojourn_prior_episodes > 0.0)) return m.mean_sojourn_s;
   return (m.sojourn_prior_episodes * m.mean_sojourn_s + standing_exposure_s_) /
          (m.sojourn_prior_episodes + static_cast<double>(standing_episodes_ended_));

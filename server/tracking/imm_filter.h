@@ -32,6 +32,13 @@ struct MotionMode {
   // filter has seen end and the time it has seen the person stand
   // (ImmFilter::sojourn_s). 0 = mean_sojourn_s, fixed.
   double sojourn_prior_episodes = 0.0;
+  // A standing mode whose hazard of starting to walk falls with the time
+  // stood (> 0): after long_stand_after_s in the current standing episode
+  // the sojourn is long_stand_sojourn_s instead of mean_sojourn_s (people
+  // who have stood a while tend to go on standing: stop durations are
+  // heavy-tailed). 0 = the hazard is constant.
+  double long_stand_after_s = 0.0;
+  double long_stand_sojourn_s = 0.0;
   // A standing mode the walking modes switch back into out of the camera's
   // view (Predict with quiet_observable false) while the camera's last view
   // confirmed standing (kConfirmedStandingShare): a person seen standing who
@@ -142,7 +149,8 @@ class ImmFilter {
   int standing_episodes_ended() const { return standing_episodes_ended_; }
   double standing_exposure_s() const { return standing_exposure_s_; }
   bool in_standing_episode() const { return in_standing_episode_; }
-  // The mean sojourn Predict uses for mode j (its fixed one unless learnt).
+  // The mean sojourn Predict uses for mode j: its fixed one, or the learnt
+  // one, or, late in a standing episode, long_stand_sojourn_s.
   double sojourn_s(size_t j) const;
 
  private:
@@ -164,6 +172,7 @@ class ImmFilter {
   bool in_standing_episode_ = false;
   int standing_episodes_ended_ = 0;
   double standing_exposure_s_ = 0.0;
+  double episode_elapsed_s_ = 0.0;  // time in the current standing episode
   Vector4 x_ = Vector4::Zero();
   Matrix4 P_ = Matrix4::Identity();
   // The mix with its range biases, while any is active.

@@ -428,6 +428,61 @@ TEST(ImmFilterTest, StandingSojournIsLearntFromThePersonsStops) {
   EXPECT_GT(share_long, share_fixed);
 }
 
+// A hazard of starting to walk that falls after a long stand
+// (MotionMode::long_stand_after_s): a person who walks 2 s, stands 10 s and
+// walks on, seen at 15 Hz. In the stand the sojourn goes from 4 s to 24 s
+// once the episode is 3.5 s old, the walking modes' share in its last 4 s
+// is smaller than under a constant hazard, and when the person walks on the
+// episode ends, the short sojourn is back and the walk is followed.
+TEST(ImmFilterTest, StandingHazardFallsAfterALongStand) {
+  auto run = [](bool long_stand, double* walking_share_late, double* sojourn_early,
+                double* sojourn_late, double* sojourn_after, double* error_after) {
+    std::vector<MotionMode> modes = ThreeModes();
+    if (long_stand) {
+      modes[2].long_stand_after_s = 3.5;
+      modes[2].long_stand_sojourn_s = 24.0;
+    }
+    ImmFilter imm(modes, {3.0, 0.0}, Eigen::Matrix2d::Identity() * 0.01, 0.5);
+    std::mt19937 rng(12);
+    std::normal_distribution<double> n01;
+    const double dt = 1.0 / 15.0;
+    const Eigen::Matrix2d R = Eigen::Matrix2d::Identity() * 0.03 * 0.03;
+    Eigen::Vector2d p(3.0, 0.0);
+    double share_sum = 0.0;
+    int share_n = 0;
+    const int walk = 30, stand = 150;
+    for (int k = 0; k < walk + stand + 15; ++k) {
+      const double t_stand = (k - walk) * dt;  // time since the stop
+      if (k < walk || k >= walk + stand) p += Eigen::Vector2d(0.0, 1.0) * dt;
+      imm.Predict(dt);
+      const Eigen::Vector2d z = p + Eigen::Vector2d(0.03 * n01(rng), 0.03 * n01(rng));
+      EXPECT_TRUE(imm.UpdatePosition(z, R, 1e9).ok());
+      ExpectSymmetricPsd(imm.P());
+      if (k == walk + 22) *sojourn_early = imm.sojourn_s(2);  // 1.5 s into the stop
+      if (t_stand >= 6.0 && k < walk + stand) {
+        *sojourn_late = imm.sojourn_s(2);
+        share_sum += 1.0 - imm.mode_probabilities()[2];
+        ++share_n;
+      }
+    }
+    *walking_share_late = share_sum / share_n;
+    *sojourn_after = imm.sojourn_s(2);
+    *error_after = (imm.position() - p).norm();
+  };
+  double walking_long = 0, early = 0, late = 0, after = 0, error_long = 0;
+  run(true, &walking_long, &early, &late, &after, &error_long);
+  EXPECT_EQ(early, 4.0);
+  EXPECT_EQ(late, 24.0);
+  EXPECT_EQ(after, 4.0);  // walking again: the episode has ended
+  double walking_constant = 0, c_early = 0, c_late = 0, c_after = 0, error_constant = 0;
+  run(false, &walking_constant, &c_early, &c_late, &c_after, &error_constant);
+  EXPECT_EQ(c_late, 4.0);
+  // 0.008 against 0.045 here; 7 mm off 1 s into the walk with either.
+  EXPECT_LT(walking_long, 0.3 * walking_constant);
+  EXPECT_LT(error_long, 0.05);
+  EXPECT_LT(error_constant, 0.05);
+}
+
 // A person starts to walk while the standing mode holds the weight: a
 // walking mode explains the fixes far better than the mix, and
 // BestModePositionNis, the smallest of the modes' and the mix's NIS, says so.

@@ -261,6 +261,8 @@ static std::vector<MotionMode> MotionModes(const config::TrackingConfig& c) {
     MotionMode standing;
     standing.mean_sojourn_s = c.imm_standing_sojourn_s;
     standing.sojourn_prior_episodes = c.imm_standing_sojourn_prior_episodes;
+    standing.long_stand_after_s = c.imm_standing_long_after_s;
+    standing.long_stand_sojourn_s = c.imm_standing_long_sojourn_s;
     standing.standing = true;
     standing.standing_position_psd = c.imm_standing_position_psd;
     standing.reentered_out_of_view = c.imm_standing_reentered_out_of_view;
