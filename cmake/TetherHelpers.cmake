@@ -49,5 +49,6 @@ endfunction()
 # every caller (the project, libabsl, libgrpc).
 if(TETHER_SANITIZER STREQUAL "tsan")
   add_library(tether_tsan_absl_sync SHARED ${PROJECT_SOURCE_DIR}/tests/sanitizers/tsan_absl_sync.cc)
+  target_include_directories(tether_tsan_absl_sync PRIVATE ${PROJECT_SOURCE_DIR})
   link_libraries(tether_tsan_absl_sync)
 endif()

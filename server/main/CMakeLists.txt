@@ -32,6 +32,7 @@ add_executable(tetherd tetherd_main.cc)
 if(TETHER_SANITIZER STREQUAL "tsan")
   add_library(tether_tsan_grpc_sync SHARED ${PROJECT_SOURCE_DIR}/tests/sanitizers/tsan_grpc_sync.cc)
   target_link_libraries(tether_tsan_grpc_sync PRIVATE gRPC::grpc++ ${CMAKE_DL_LIBS})
+  target_include_directories(tether_tsan_grpc_sync PRIVATE ${PROJECT_SOURCE_DIR})
   target_link_libraries(tetherd PRIVATE tether_tsan_grpc_sync)
 endif()
 target_link_libraries(tetherd PRIVATE tether_service tether_engine tether_config tether_identity

@@ -20,31 +20,14 @@
 // every executable of the tsan preset, so the dynamic linker finds these
 // definitions before libabsl_synchronization's.
 
-#include <dlfcn.h>
-
-#include <cstdio>
-#include <cstdlib>
-
 #include "absl/synchronization/mutex.h"
 #include "absl/synchronization/notification.h"
 #include "absl/time/time.h"
-
-extern "C" {
-void __tsan_acquire(void* addr);
-void __tsan_release(void* addr);
-}
+#include "tests/sanitizers/tsan_interpose.h"
 
 namespace {
 
-template <typename Fn>
-Fn Real(const char* mangled) {
-  void* f = dlsym(RTLD_NEXT, mangled);
-  if (f == nullptr) {
-    std::fprintf(stderr, "tsan_absl_sync: %s not found: %s\n", mangled, dlerror());
-    std::abort();
-  }
-  return reinterpret_cast<Fn>(f);
-}
+using tether::tsan::Real;
 
 #define TETHER_REAL(type, mangled)                      \
   static const auto real = Real<type>(mangled)

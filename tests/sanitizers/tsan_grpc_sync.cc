@@ -28,37 +28,23 @@
 // libgrpc in tetherd's DT_NEEDED list, so the dynamic linker finds them first;
 // each calls the real one (dlsym RTLD_NEXT).
 
-#include <dlfcn.h>
 #include <link.h>
 #include <sys/uio.h>
 #include <unistd.h>
 
 #include <atomic>
 #include <cstdint>
-#include <cstdio>
-#include <cstdlib>
 #include <utility>
 #include <vector>
 
 #include <grpc/grpc.h>
 #include <grpcpp/support/server_callback.h>
 
-extern "C" {
-void __tsan_acquire(void* addr);
-void __tsan_release(void* addr);
-}
+#include "tests/sanitizers/tsan_interpose.h"
 
 namespace {
 
-template <typename Fn>
-Fn Real(const char* name) {
-  void* f = dlsym(RTLD_NEXT, name);
-  if (f == nullptr) {
-    std::fprintf(stderr, "tsan_grpc_sync: %s not found: %s\n", name, dlerror());
-    std::abort();
-  }
-  return reinterpret_cast<Fn>(f);
-}
+using tether::tsan::Real;
 
 // The executable's code segments: a functor_run pointing there was set by
 // the instrumented header code (CallbackWithSuccessTag, CallbackWithStatusTag).
