@@ -368,36 +368,47 @@ TEST(ImmFilterTest, QuietModesSwitchOnlyThroughTheWalkingOnesAndTheSmoothOneNeed
   EXPECT_EQ(unseen.mode_probabilities()[2], 0.0);
 }
 
+// Camera fixes of a person at `p` at 15 Hz (0.03 m noise), starting at
+// (3, 0): each Step predicts, updates and checks the covariance.
+struct SeenAt15Hz {
+  explicit SeenAt15Hz(std::vector<MotionMode> modes, unsigned seed)
+      : imm(std::move(modes), {3.0, 0.0}, Eigen::Matrix2d::Identity() * 0.01, 0.5), rng(seed) {}
+  void Step() {
+    imm.Predict(dt);
+    const Eigen::Vector2d z = p + Eigen::Vector2d(0.03 * n01(rng), 0.03 * n01(rng));
+    EXPECT_TRUE(imm.UpdatePosition(z, Eigen::Matrix2d::Identity() * 0.03 * 0.03, 1e9).ok());
+    ExpectSymmetricPsd(imm.P());
+  }
+  static constexpr double dt = 1.0 / 15.0;
+  ImmFilter imm;
+  std::mt19937 rng;
+  std::normal_distribution<double> n01;
+  Eigen::Vector2d p{3.0, 0.0};
+};
+
 // A person who stands `stand_s` at a time between 2 s walks (1 m/s, back and
 // forth across the view), seen by the camera at 15 Hz, five times over.
 ImmFilter StopAndGo(double stand_s, double prior_episodes, double* standing_share_last_stop) {
   std::vector<MotionMode> modes = ThreeModes();
   modes[2].sojourn_prior_episodes = prior_episodes;
-  ImmFilter imm(modes, {3.0, 0.0}, Eigen::Matrix2d::Identity() * 0.01, 0.5);
-  std::mt19937 rng(8);
-  std::normal_distribution<double> n01;
-  const double dt = 1.0 / 15.0;
-  const Eigen::Matrix2d R = Eigen::Matrix2d::Identity() * 0.03 * 0.03;
-  Eigen::Vector2d p(3.0, 0.0);
+  SeenAt15Hz seen(modes, 8);
+  const double dt = SeenAt15Hz::dt;
   double share_sum = 0.0;
   int share_n = 0;
   for (int cycle = 0; cycle < 5; ++cycle) {
     const Eigen::Vector2d v(0.0, cycle % 2 == 0 ? 1.0 : -1.0);
     const int stand_steps = static_cast<int>(std::lround(stand_s / dt));
     for (int k = 0; k < 30 + stand_steps; ++k) {
-      if (k < 30) p += v * dt;
-      imm.Predict(dt);
-      const Eigen::Vector2d z = p + Eigen::Vector2d(0.03 * n01(rng), 0.03 * n01(rng));
-      EXPECT_TRUE(imm.UpdatePosition(z, R, 1e9).ok());
-      ExpectSymmetricPsd(imm.P());
+      if (k < 30) seen.p += v * dt;
+      seen.Step();
       if (cycle == 4 && k >= 30 + stand_steps / 2) {
-        share_sum += imm.mode_probabilities()[2];
+        share_sum += seen.imm.mode_probabilities()[2];
         ++share_n;
       }
     }
   }
   *standing_share_last_stop = share_sum / share_n;
-  return imm;
+  return seen.imm;
 }
 
 // The standing sojourn learnt from the person: each stop is one episode (its
@@ -442,32 +453,24 @@ TEST(ImmFilterTest, StandingHazardFallsAfterALongStand) {
       modes[2].long_stand_after_s = 3.5;
       modes[2].long_stand_sojourn_s = 24.0;
     }
-    ImmFilter imm(modes, {3.0, 0.0}, Eigen::Matrix2d::Identity() * 0.01, 0.5);
-    std::mt19937 rng(12);
-    std::normal_distribution<double> n01;
-    const double dt = 1.0 / 15.0;
-    const Eigen::Matrix2d R = Eigen::Matrix2d::Identity() * 0.03 * 0.03;
-    Eigen::Vector2d p(3.0, 0.0);
+    SeenAt15Hz seen(modes, 12);
     double share_sum = 0.0;
     int share_n = 0;
     const int walk = 30, stand = 150;
     for (int k = 0; k < walk + stand + 15; ++k) {
-      const double t_stand = (k - walk) * dt;  // time since the stop
-      if (k < walk || k >= walk + stand) p += Eigen::Vector2d(0.0, 1.0) * dt;
-      imm.Predict(dt);
-      const Eigen::Vector2d z = p + Eigen::Vector2d(0.03 * n01(rng), 0.03 * n01(rng));
-      EXPECT_TRUE(imm.UpdatePosition(z, R, 1e9).ok());
-      ExpectSymmetricPsd(imm.P());
-      if (k == walk + 22) *sojourn_early = imm.sojourn_s(2);  // 1.5 s into the stop
+      const double t_stand = (k - walk) * SeenAt15Hz::dt;  // time since the stop
+      if (k < walk || k >= walk + stand) seen.p += Eigen::Vector2d(0.0, 1.0) * SeenAt15Hz::dt;
+      seen.Step();
+      if (k == walk + 22) *sojourn_early = seen.imm.sojourn_s(2);  // 1.5 s into the stop
       if (t_stand >= 6.0 && k < walk + stand) {
-        *sojourn_late = imm.sojourn_s(2);
-        share_sum += 1.0 - imm.mode_probabilities()[2];
+        *sojourn_late = seen.imm.sojourn_s(2);
+        share_sum += 1.0 - seen.imm.mode_probabilities()[2];
         ++share_n;
       }
     }
     *walking_share_late = share_sum / share_n;
-    *sojourn_after = imm.sojourn_s(2);
-    *error_after = (imm.position() - p).norm();
+    *sojourn_after = seen.imm.sojourn_s(2);
+    *error_after = (seen.imm.position() - seen.p).norm();
   };
   double walking_long = 0, early = 0, late = 0, after = 0, error_long = 0;
   run(true, &walking_long, &early, &late, &after, &error_long);
