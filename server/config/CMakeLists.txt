@@ -1,7 +1,7 @@
 # Configuration: the YAML schema (docs/configuration.md) read into TetherConfig.
 tether_library(NAME tether_config
   SRCS config.cc
-  PUBLIC_DEPS tether_models absl::status absl::statusor absl::time absl::strings
+  PUBLIC_DEPS tether_models absl::status absl::statusor absl::time absl::strings absl::str_format
   DEPS yaml-cpp)
 
 # The parser's fuzz entry point (config_fuzz.h): the libFuzzer target below

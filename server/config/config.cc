@@ -25,6 +25,7 @@
 #include "absl/strings/match.h"
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
 #include "yaml-cpp/eventhandler.h"
 #include "yaml-cpp/yaml.h"
@@ -164,12 +165,16 @@ struct Range {
     const bool hi_ok = !hi || (hi_open ? v < *hi : v <= *hi);
     if (lo_ok && hi_ok) return "";
     if (lo && hi) {
-      return absl::StrCat("must be in ", lo_open ? "(" : "[", *lo, ", ", *hi, hi_open ? ")" : "]",
-                          ", got ", v);
+      return absl::StrCat("must be in ", lo_open ? "(" : "[", Text(*lo), ", ", Text(*hi),
+                          hi_open ? ")" : "]", ", got ", Text(v));
     }
-    if (lo) return absl::StrCat("must be ", lo_open ? "> " : ">= ", *lo, ", got ", v);
-    return absl::StrCat("must be ", hi_open ? "< " : "<= ", *hi, ", got ", v);
+    if (lo) return absl::StrCat("must be ", lo_open ? "> " : ">= ", Text(*lo), ", got ", Text(v));
+    return absl::StrCat("must be ", hi_open ? "< " : "<= ", Text(*hi), ", got ", Text(v));
   }
+
+  // All the digits a double carries: StrCat's six would write 1000000 as
+  // 1e+06 and 2000001 as 2e+06, which the user never typed.
+  static std::string Text(double v) { return absl::StrFormat("%.15g", v); }
 };
 
 bool ReadDouble(Context& ctx, const YAML::Node& node, const std::string& path, double* out) {
