@@ -987,6 +987,8 @@ void ReadRoot(Context& ctx, const YAML::Node& root, TetherConfig* out) {
                 }},
                {"max_streams", Integer(ctx, &s.max_streams, Range::AtLeast(1))},
                {"fanout_threads", Integer(ctx, &s.fanout_threads, Range::Closed(1, 16))},
+               {"cpu_wakeup_latency_us",
+                Integer(ctx, &s.cpu_wakeup_latency_us, Range::Closed(-1, 1000000))},
                {"max_message_bytes", Integer(ctx, &s.max_message_bytes, Range::AtLeast(1))},
                {"max_rate_hz_default", Number(ctx, &s.max_rate_hz_default, Range::NonNegative())},
                {"heartbeat_ms",

@@ -69,6 +69,13 @@ struct ServiceConfig {
   int max_threads = 64;
   int max_streams = 256;                  // concurrent server streams
   int fanout_threads = 3;                 // threads starting pose writes (performance.md)
+  // While tetherd runs, ask the kernel (PM QoS, /dev/cpu_dma_latency) that no
+  // CPU take longer than this many microseconds to wake: idle CPUs stay in
+  // shallow states (0: they poll), so hand-offs between threads are cheaper
+  // and the pose latency lower, at the cost of power. System-wide; needs write
+  // access to the device (root, or deploy/udev/70-tether-cpu-latency.rules).
+  // -1 = leave the machine's idle policy alone (decisions/0023).
+  int cpu_wakeup_latency_us = -1;
   int max_message_bytes = 4 * 1024 * 1024;
   double max_rate_hz_default = 0.0;       // 0 = every update
   absl::Duration heartbeat = absl::Seconds(1);

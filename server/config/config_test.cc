@@ -388,6 +388,7 @@ service:
   unix_socket_mode: 0640
   max_streams: 32
   fanout_threads: 5
+  cpu_wakeup_latency_us: 0
   max_message_bytes: 1048576
   max_rate_hz_default: 20
   heartbeat_ms: 500
@@ -413,6 +414,8 @@ service:
   EXPECT_EQ(c->service.max_streams, 32);
   EXPECT_EQ(c->service.fanout_threads, 5);
   EXPECT_EQ(DefaultConfig().service.fanout_threads, 3);
+  EXPECT_EQ(c->service.cpu_wakeup_latency_us, 0);
+  EXPECT_EQ(DefaultConfig().service.cpu_wakeup_latency_us, -1);  // the machine's policy
   EXPECT_EQ(c->service.max_message_bytes, 1048576);
   EXPECT_DOUBLE_EQ(c->service.max_rate_hz_default, 20);
   EXPECT_EQ(c->service.heartbeat, absl::Milliseconds(500));
@@ -453,6 +456,16 @@ simulator:
               HasSubstr("robot.yaml:10:16: uwb.anchors[1].sigma_m: must be > 0, got -0.1\n"));
   EXPECT_THAT(message, HasSubstr("robot.yaml:12:13: camera.hfov_deg: must be in (0, 180)"));
   EXPECT_THAT(message, HasSubstr("robot.yaml:16:3: simulator.bystandrs: unknown key"));
+}
+
+TEST(ConfigTest, CpuWakeupLatencyIsOffOrMicroseconds) {
+  EXPECT_THAT(Problems("service:\n  cpu_wakeup_latency_us: -2\n"),
+              ElementsAre(Problem(2, 26, "service.cpu_wakeup_latency_us",
+                                  "must be in [-1, 1000000], got -2")));
+  EXPECT_THAT(Problems("service:\n  cpu_wakeup_latency_us: 2000000\n"),
+              ElementsAre(Problem(2, 26, "service.cpu_wakeup_latency_us",
+                                  "must be in [-1, 1000000], got 2000000")));
+  EXPECT_THAT(Problems("service:\n  cpu_wakeup_latency_us: 0.5\n"), SizeIs(1));
 }
 
 TEST(ConfigTest, SyntaxErrorHasItsLine) {

@@ -36,6 +36,7 @@ if(TETHER_SANITIZER STREQUAL "tsan")
   target_link_libraries(tetherd PRIVATE tether_tsan_grpc_sync)
 endif()
 target_link_libraries(tetherd PRIVATE tether_service tether_engine tether_config tether_identity
+  tether_common
   tether_perception
   gRPC::grpc++_reflection absl::flags absl::flags_parse absl::flags_usage)
 if(TARGET tether_identity_postgres)

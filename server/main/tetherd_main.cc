@@ -17,6 +17,7 @@
 #include <fstream>
 #include <iostream>
 #include <memory>
+#include <optional>
 #include <sstream>
 #include <thread>
 #include <tuple>
@@ -34,6 +35,7 @@
 #include "grpcpp/ext/proto_server_reflection_plugin.h"
 #include "grpcpp/health_check_service_interface.h"
 #include "grpcpp/server_builder.h"
+#include "server/common/cpu_latency.h"
 #include "server/config/config.h"
 #include "server/engine/engine.h"
 #include "server/identity/operator_store.h"
@@ -236,6 +238,21 @@ int Main(int argc, char** argv) {
     std::cerr << "tetherd: WARNING: serving without TLS on " << config.service.listen
               << ": anyone on the network can watch, and with a token that travels in clear, "
                  "steer the robot\n";
+  }
+
+  // Held until tetherd exits; the kernel drops the request with the file.
+  std::optional<CpuLatencyRequest> cpu_latency;
+  if (config.service.cpu_wakeup_latency_us >= 0) {
+    auto held = CpuLatencyRequest::Hold(config.service.cpu_wakeup_latency_us);
+    if (held.ok()) {
+      cpu_latency = std::move(*held);
+      std::cout << "tetherd: service.cpu_wakeup_latency_us: CPUs wake within "
+                << config.service.cpu_wakeup_latency_us << " us while tetherd runs (PM QoS)\n";
+    } else {
+      // A latency hint, not a reason to leave the robot without its service.
+      std::cerr << "tetherd: WARNING: service.cpu_wakeup_latency_us: not applied: "
+                << held.status().message() << "\n";
+    }
   }
 
   service::ServiceOptions service_options;

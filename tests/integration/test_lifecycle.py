@@ -90,3 +90,29 @@ def test_sigterm_ends_streams_with_unavailable_and_exits_quickly(tetherd, client
         for _ in stalled:
             pass
     assert e.value.code() == grpc.StatusCode.UNAVAILABLE, e.value
+
+
+CPU_LATENCY_DEVICE = "/dev/cpu_dma_latency"
+NO_CPU_LATENCY_LIMIT = 2000000000  # the kernel's value when nobody holds a request
+
+
+def _cpu_latency_limit_us():
+    with open(CPU_LATENCY_DEVICE, "rb") as f:
+        return int.from_bytes(f.read(4), "little", signed=True)
+
+
+def test_cpu_wakeup_latency_is_held_while_serving_and_dropped_at_exit(start_tetherd):
+    """service.cpu_wakeup_latency_us: the kernel's limit is at most the
+    request while tetherd runs, and the request goes with the process."""
+    if not os.access(CPU_LATENCY_DEVICE, os.R_OK | os.W_OK):
+        pytest.skip(f"{CPU_LATENCY_DEVICE} is not readable and writable here (root only by default)")
+    before = _cpu_latency_limit_us()
+    server = start_tetherd(config="service:\n  cpu_wakeup_latency_us: 7\n")
+    assert _cpu_latency_limit_us() <= 7
+    assert "service.cpu_wakeup_latency_us: CPUs wake within 7 us" in server.logs(), server.logs()
+    server.stop()
+    if before == NO_CPU_LATENCY_LIMIT:  # nobody else held one; otherwise theirs stays
+        deadline = time.monotonic() + 5
+        while _cpu_latency_limit_us() != NO_CPU_LATENCY_LIMIT and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert _cpu_latency_limit_us() == NO_CPU_LATENCY_LIMIT
