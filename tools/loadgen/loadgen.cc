@@ -123,6 +123,9 @@ ABSL_FLAG(bool, stalled_bdp_probe, true,
           "the same for the stalled subscribers' connections. On, gRPC raises their receive "
           "window from 64 KB as the bytes arrive, so the server goes on writing to a stream "
           "nobody reads for minutes; off, the window stays 64 KB and fills in about 2 s");
+ABSL_FLAG(double, probe_s, 0.3,
+          "before the run, time each of two wake-up probes (a one-byte ping-pong between two "
+          "threads over pipes, on two CPUs and on one) [s]; 0 = skip");
 ABSL_FLAG(bool, check, false,
           "exit 1 unless every stream opened, every reading subscriber received poses, and the "
           "latencies and server figures are sane, and a spawned server is the process found "
@@ -621,6 +624,80 @@ std::string Num(double x) {
 
 }  // namespace
 
+// The machine's wake-up cost: two threads pass one byte back and forth over
+// two pipes for `seconds`; the mean round trip (two wake-ups) in
+// microseconds, or NaN when the threads cannot be placed as asked. On two
+// CPUs a round trip wakes a CPU that went idle, which is what every hand-off
+// between the server's threads, gRPC's and the readers' pays; on one CPU it
+// is two context switches. On this project's virtual machine the first is
+// 8 times the second unless idle CPUs poll (service.cpu_wakeup_latency_us,
+// docs/performance.md), and both move with the host's load, so each report
+// carries them.
+double WakeRoundTripUs(bool same_cpu, double seconds) {
+  cpu_set_t allowed;
+  CPU_ZERO(&allowed);
+  if (sched_getaffinity(0, sizeof allowed, &allowed) != 0) return NAN;
+  std::vector<int> cpus;
+  for (int c = 0; c < CPU_SETSIZE; ++c) {
+    if (CPU_ISSET(c, &allowed)) cpus.push_back(c);
+  }
+  if (cpus.empty() || (!same_cpu && cpus.size() < 2)) return NAN;
+  int ping[2], pong[2];
+  if (pipe(ping) != 0) return NAN;
+  if (pipe(pong) != 0) {
+    close(ping[0]);
+    close(ping[1]);
+    return NAN;
+  }
+  auto pin = [](int cpu) {
+    cpu_set_t one;
+    CPU_ZERO(&one);
+    CPU_SET(cpu, &one);
+    return pthread_setaffinity_np(pthread_self(), sizeof one, &one) == 0;
+  };
+  std::atomic<bool> placed{true};
+  std::thread echo([&] {
+    if (!pin(same_cpu ? cpus[0] : cpus[1])) placed = false;
+    char b;
+    while (read(ping[0], &b, 1) == 1 && b != 0) {
+      if (write(pong[1], &b, 1) != 1) break;
+    }
+  });
+  double result = NAN;
+  std::thread timer([&] {
+    if (!pin(cpus[0])) placed = false;
+    const auto start = std::chrono::steady_clock::now();
+    const auto until = start + std::chrono::duration<double>(seconds);
+    int64_t trips = 0;
+    char b = 1;
+    auto now = start;
+    while (now < until) {
+      if (write(ping[1], &b, 1) != 1 || read(pong[0], &b, 1) != 1) return;
+      ++trips;
+      now = std::chrono::steady_clock::now();
+    }
+    result = std::chrono::duration<double, std::micro>(now - start).count() / trips;
+  });
+  timer.join();
+  const char stop = 0;
+  (void)!write(ping[1], &stop, 1);
+  echo.join();
+  for (int fd : {ping[0], ping[1], pong[0], pong[1]}) close(fd);
+  return placed ? result : NAN;
+}
+
+// The kernel's CPU wake-up latency limit over all processes' PM QoS requests
+// (microseconds; 2000000000 = none), or -1 when it cannot be read (root only
+// by default).
+int CpuLatencyLimitUs() {
+  const int fd = open("/dev/cpu_dma_latency", O_RDONLY | O_CLOEXEC);
+  if (fd < 0) return -1;
+  int32_t value = -1;
+  if (read(fd, &value, sizeof value) != static_cast<ssize_t>(sizeof value)) value = -1;
+  close(fd);
+  return value;
+}
+
 int main(int argc, char** argv) {
   absl::SetProgramUsageMessage(
       "StreamTargetPose load generator: tether_loadgen --target HOST:PORT --subscribers N "
@@ -781,6 +858,12 @@ int main(int argc, char** argv) {
     return fail("the process listening on " + target + " is pid " + std::to_string(listening_pid) +
                 ", not the spawned tetherd (" + std::to_string(child) + ")");
   }
+  // The machine's state for this run: the server is up (and holds its
+  // wake-up latency request, if any), no stream is open yet.
+  const double probe_s = frozen_child ? 0.0 : absl::GetFlag(FLAGS_probe_s);
+  const double wake_cross_us = probe_s > 0 ? WakeRoundTripUs(false, probe_s) : NAN;
+  const double wake_same_us = probe_s > 0 ? WakeRoundTripUs(true, probe_s) : NAN;
+  const int cpu_latency_limit_us = CpuLatencyLimitUs();
   if (stalled_frozen && n_stalled_total > 0) {
     frozen = SpawnFrozenStalled(target, n_stalled_total, absl::GetFlag(FLAGS_max_rate_hz),
                                 absl::GetFlag(FLAGS_include_sources));
@@ -991,6 +1074,14 @@ int main(int argc, char** argv) {
     std::printf("  %-44s server %s, load generator %s\n", "CPUs allowed (Cpus_allowed_list)",
                 server_allowed.c_str(), self_allowed.c_str());
   }
+  if (probe_s > 0) {
+    const std::string limit = cpu_latency_limit_us < 0 ? "unreadable"
+                              : cpu_latency_limit_us == 2000000000
+                                  ? "none"
+                                  : std::to_string(cpu_latency_limit_us) + " us";
+    std::printf("  %-44s two CPUs %.1f  one CPU %.1f  (CPU wake-up limit: %s)\n",
+                "machine: wake-up round trip [us]", wake_cross_us, wake_same_us, limit.c_str());
+  }
   std::printf("  %-44s %s\n", "streams failed (not CANCELLED at the end)",
               failed == 0 ? "0" : (std::to_string(failed) + " (first: " + first_error + ")").c_str());
   if (streams_failed_early > 0) {
@@ -1037,6 +1128,10 @@ int main(int argc, char** argv) {
     j << "{\n  \"target\": \"" << target << "\",\n"
       << "  \"cpus_allowed\": \"" << self_allowed << "\",\n"
       << "  \"server_cpus_allowed\": \"" << server_allowed << "\",\n"
+      << "  \"wake_round_trip_us\": {\"two_cpus\": " << Num(wake_cross_us)
+      << ", \"one_cpu\": " << Num(wake_same_us) << "},\n"
+      << "  \"cpu_latency_limit_us\": "
+      << (cpu_latency_limit_us < 0 ? "null" : std::to_string(cpu_latency_limit_us)) << ",\n"
       << "  \"reader_api\": \"" << reader_api << "\",\n"
       << "  \"reader_threads\": " << (use_cq ? reader_threads : 0) << ",\n"
       << "  \"subscribers\": " << n_active << ",\n  \"stalled\": " << n_stalled_total << ",\n"
