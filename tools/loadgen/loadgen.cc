@@ -662,6 +662,9 @@ double WakeRoundTripUs(bool same_cpu, double seconds) {
     while (read(ping[0], &b, 1) == 1 && b != 0) {
       if (write(pong[1], &b, 1) != 1) break;
     }
+    // The timer may be waiting for this thread's answer: end its read.
+    close(pong[1]);
+    pong[1] = -1;
   });
   double result = NAN;
   std::thread timer([&] {
@@ -682,7 +685,7 @@ double WakeRoundTripUs(bool same_cpu, double seconds) {
   const char stop = 0;
   (void)!write(ping[1], &stop, 1);
   echo.join();
-  for (int fd : {ping[0], ping[1], pong[0], pong[1]}) close(fd);
+  for (int fd : {ping[0], ping[1], pong[0]}) close(fd);  // pong[1]: closed by the echo thread
   return placed ? result : NAN;
 }
 
