@@ -3,8 +3,8 @@
 # docs/performance.md. Paths use CMAKE_CURRENT_LIST_DIR so the file also works
 # when included rather than added as a subdirectory.
 add_executable(tether_loadgen ${CMAKE_CURRENT_LIST_DIR}/loadgen.cc)
-target_link_libraries(tether_loadgen PRIVATE tether_proto gRPC::grpc++ absl::flags absl::flags_parse
-  absl::flags_usage)
+target_link_libraries(tether_loadgen PRIVATE tether_proto tether_common gRPC::grpc++ absl::flags
+  absl::flags_parse absl::flags_usage)
 tether_set_warnings(tether_loadgen)
 
 # Smoke test: a few subscribers for 2 s against a tetherd it starts itself

@@ -78,6 +78,7 @@
 #include "absl/flags/parse.h"
 #include "absl/flags/usage.h"
 #include "grpcpp/grpcpp.h"
+#include "server/common/cpu_latency.h"
 #include "tether/v1/tracker.grpc.pb.h"
 
 ABSL_FLAG(std::string, target, "127.0.0.1:50051", "tetherd address (HOST:PORT or unix:PATH)");
@@ -689,18 +690,6 @@ double WakeRoundTripUs(bool same_cpu, double seconds) {
   return placed ? result : NAN;
 }
 
-// The kernel's CPU wake-up latency limit over all processes' PM QoS requests
-// (microseconds; 2000000000 = none), or -1 when it cannot be read (root only
-// by default).
-int CpuLatencyLimitUs() {
-  const int fd = open("/dev/cpu_dma_latency", O_RDONLY | O_CLOEXEC);
-  if (fd < 0) return -1;
-  int32_t value = -1;
-  if (read(fd, &value, sizeof value) != static_cast<ssize_t>(sizeof value)) value = -1;
-  close(fd);
-  return value;
-}
-
 int main(int argc, char** argv) {
   absl::SetProgramUsageMessage(
       "StreamTargetPose load generator: tether_loadgen --target HOST:PORT --subscribers N "
@@ -866,7 +855,9 @@ int main(int argc, char** argv) {
   const double probe_s = frozen_child ? 0.0 : absl::GetFlag(FLAGS_probe_s);
   const double wake_cross_us = probe_s > 0 ? WakeRoundTripUs(false, probe_s) : NAN;
   const double wake_same_us = probe_s > 0 ? WakeRoundTripUs(true, probe_s) : NAN;
-  const int cpu_latency_limit_us = CpuLatencyLimitUs();
+  // The kernel's limit over every process's PM QoS requests (-1: unreadable,
+  // root only by default).
+  const int cpu_latency_limit_us = tether::CurrentCpuLatencyLimitUs().value_or(-1);
   if (stalled_frozen && n_stalled_total > 0) {
     frozen = SpawnFrozenStalled(target, n_stalled_total, absl::GetFlag(FLAGS_max_rate_hz),
                                 absl::GetFlag(FLAGS_include_sources));
