@@ -27,7 +27,15 @@ void CvFilter::Predict(double dt_s, double accel_psd) {
   Q(0, 2) = Q(2, 0) = Q(1, 3) = Q(3, 1) = accel_psd * dt2 / 2.0;
   Q(2, 2) = Q(3, 3) = accel_psd * dt_s;
   x_ = F * x_;
-  P_ = F * P_ * F.transpose() + Q;
+  // F P F^T by blocks (F = [I dt I; 0 I], P = [A B; B^T C]): A + dt (B + B^T)
+  // + dt^2 C, B + dt C, C; a fraction of two full 4x4 products.
+  const Eigen::Matrix2d A = P_.topLeftCorner<2, 2>(), B = P_.topRightCorner<2, 2>(),
+                        C = P_.bottomRightCorner<2, 2>();
+  const Eigen::Matrix2d B_new = B + dt_s * C;
+  P_.topLeftCorner<2, 2>() = A + dt_s * (B + B.transpose()) + dt2 * C;
+  P_.topRightCorner<2, 2>() = B_new;
+  P_.bottomLeftCorner<2, 2>() = B_new.transpose();
+  P_ += Q;
   P_ = 0.5 * (P_ + P_.transpose());
   PredictBiases(F, dt_s);
 }
@@ -112,22 +120,66 @@ CvFilter CvFilter::FromAugmented(const Vector8& x, const Matrix8& P, unsigned ac
   return f;
 }
 
+namespace {
+
+// log N(innovation; 0, S) from the NIS and S's Cholesky factor L.
+template <typename MatrixL>
+double LogLikelihood(double nis, const MatrixL& L, int dof) {
+  const double log_det = 2.0 * L.diagonal().array().log().sum();
+  constexpr double kLog2Pi = 1.8378770664093453;
+  return -0.5 * (nis + log_det + static_cast<double>(dof) * kLog2Pi);
+}
+
+}  // namespace
+
+template <int M>
+absl::StatusOr<UpdateResult> CvFilter::UpdateMotion(const Eigen::Matrix<double, M, 1>& innovation,
+                                                    const Eigen::Matrix<double, M, 4>& H,
+                                                    const Eigen::Matrix<double, M, M>& R,
+                                                    double gate) {
+  using MatrixM = Eigen::Matrix<double, M, M>;
+  const MatrixM S = H * P_ * H.transpose() + R;
+  Eigen::LLT<MatrixM> llt(S);
+  if (llt.info() != Eigen::Success || !S.allFinite()) {
+    return absl::InvalidArgumentError("innovation covariance is not positive definite");
+  }
+  UpdateResult result;
+  result.dof = static_cast<int>(innovation.size());
+  result.nis = innovation.dot(llt.solve(innovation));
+  const MatrixM L = llt.matrixL();
+  result.log_likelihood = LogLikelihood(result.nis, L, result.dof);
+  if (!(result.nis <= gate)) return result;  // gated (also catches NaN)
+  // K = P H^T S^-1, from S K^T = H P (S symmetric); column by column, as
+  // Eigen's solve for a matrix right-hand side is its general blocked one.
+  Eigen::Matrix<double, M, 4> Kt = H * P_;
+  for (int c = 0; c < 4; ++c) Kt.col(c) = llt.solve(Kt.col(c));
+  const Eigen::Matrix<double, 4, M> K = Kt.transpose();
+  x_ += K * innovation;
+  const Matrix4 I_KH = Matrix4::Identity() - K * H;
+  P_ = I_KH * P_ * I_KH.transpose() + K * R * K.transpose();
+  P_ = 0.5 * (P_ + P_.transpose());
+  result.applied = true;
+  return result;
+}
+
 absl::StatusOr<UpdateResult> CvFilter::Update(const Eigen::VectorXd& innovation,
                                               const Eigen::MatrixXd& H, const Eigen::MatrixXd& R,
                                               double gate, const Eigen::MatrixXd& Hb) {
-  // With a range bias active the update runs on the augmented state.
-  const bool augmented = active_biases_ != 0;
-  Eigen::MatrixXd Ha;
-  Matrix8 Pa;
-  if (augmented) {
-    Ha = Eigen::MatrixXd::Zero(H.rows(), 8);
-    Ha.leftCols(4) = H;
-    if (Hb.size() != 0) Ha.rightCols(kMaxRangeBiases) = Hb;
-    Pa = augmented_P();
+  if (active_biases_ == 0) {
+    switch (innovation.size()) {
+      case 1: return UpdateMotion<1>(innovation, H, R, gate);
+      case 2: return UpdateMotion<2>(innovation, H, R, gate);
+      case 3: return UpdateMotion<3>(innovation, H, R, gate);
+      case 4: return UpdateMotion<4>(innovation, H, R, gate);
+      default: return UpdateMotion<Eigen::Dynamic>(innovation, H, R, gate);
+    }
   }
-  const Eigen::MatrixXd S =
-      augmented ? Eigen::MatrixXd(Ha * Pa * Ha.transpose() + R)
-                : Eigen::MatrixXd(H * P_ * H.transpose() + R);
+  // A range bias is active: the update runs on the augmented state.
+  Eigen::MatrixXd Ha = Eigen::MatrixXd::Zero(H.rows(), 8);
+  Ha.leftCols(4) = H;
+  if (Hb.size() != 0) Ha.rightCols(kMaxRangeBiases) = Hb;
+  const Matrix8 Pa = augmented_P();
+  const Eigen::MatrixXd S = Ha * Pa * Ha.transpose() + R;
   Eigen::LLT<Eigen::MatrixXd> llt(S);
   if (llt.info() != Eigen::Success || !S.allFinite()) {
     return absl::InvalidArgumentError("innovation covariance is not positive definite");
@@ -136,24 +188,12 @@ absl::StatusOr<UpdateResult> CvFilter::Update(const Eigen::VectorXd& innovation,
   result.dof = static_cast<int>(innovation.size());
   result.nis = innovation.dot(llt.solve(innovation));
   const Eigen::MatrixXd L = llt.matrixL();
-  const double log_det = 2.0 * L.diagonal().array().log().sum();
-  constexpr double kLog2Pi = 1.8378770664093453;
-  result.log_likelihood =
-      -0.5 * (result.nis + log_det + static_cast<double>(result.dof) * kLog2Pi);
+  result.log_likelihood = LogLikelihood(result.nis, L, result.dof);
   if (!(result.nis <= gate)) return result;  // gated (also catches NaN)
-  if (augmented) {
-    const Eigen::MatrixXd K = llt.solve(Ha * Pa).transpose();
-    const Vector8 xa = augmented_x() + K * innovation;
-    const Matrix8 I_KH = Matrix8::Identity() - K * Ha;
-    SetAugmented(xa, I_KH * Pa * I_KH.transpose() + K * R * K.transpose());
-  } else {
-    // K = P H^T S^-1, from S K^T = H P (S symmetric).
-    const Eigen::MatrixXd K = llt.solve(H * P_).transpose();
-    x_ += K * innovation;
-    const Matrix4 I_KH = Matrix4::Identity() - K * H;
-    P_ = I_KH * P_ * I_KH.transpose() + K * R * K.transpose();
-    P_ = 0.5 * (P_ + P_.transpose());
-  }
+  const Eigen::MatrixXd K = llt.solve(Ha * Pa).transpose();
+  const Vector8 xa = augmented_x() + K * innovation;
+  const Matrix8 I_KH = Matrix8::Identity() - K * Ha;
+  SetAugmented(xa, I_KH * Pa * I_KH.transpose() + K * R * K.transpose());
   result.applied = true;
   return result;
 }
@@ -167,8 +207,9 @@ CvFilter CvFilter::FromState(const Vector4& x, const Matrix4& P) {
 
 absl::StatusOr<UpdateResult> CvFilter::UpdatePosition(const Eigen::Vector2d& z,
                                                       const Eigen::Matrix2d& R, double gate) {
-  Eigen::MatrixXd H = Eigen::MatrixXd::Zero(2, 4);
+  Eigen::Matrix<double, 2, 4> H = Eigen::Matrix<double, 2, 4>::Zero();
   H(0, 0) = H(1, 1) = 1.0;
+  if (active_biases_ == 0) return UpdateMotion<2>(z - position(), H, R, gate);
   return Update(z - position(), H, R, gate);
 }
 

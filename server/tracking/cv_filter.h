@@ -136,9 +136,17 @@ class CvFilter {
  private:
   // Generic Joseph-form update with measurement Jacobian H (m x 4) on the
   // motion state and Hb (m x kMaxRangeBiases, or empty: zero) on the biases.
+  // Without an active bias it runs UpdateMotion on fixed-size matrices.
   absl::StatusOr<UpdateResult> Update(const Eigen::VectorXd& innovation, const Eigen::MatrixXd& H,
                                       const Eigen::MatrixXd& R, double gate,
                                       const Eigen::MatrixXd& Hb = Eigen::MatrixXd());
+  // The Joseph-form update of the motion state alone (no bias active) with M
+  // measurements: fixed-size matrices for M = 1..4 (the tracker's hot path:
+  // a position fix, or the ranges to 1-4 anchors), Eigen::Dynamic otherwise.
+  template <int M>
+  absl::StatusOr<UpdateResult> UpdateMotion(const Eigen::Matrix<double, M, 1>& innovation,
+                                            const Eigen::Matrix<double, M, 4>& H,
+                                            const Eigen::Matrix<double, M, M>& R, double gate);
   // The range model at this state: innovation, Jacobians, extra covariance.
   absl::Status RangeModel(const std::vector<Eigen::Vector2d>& anchors,
                           const Eigen::VectorXd& ranges, RangeOrder order,

@@ -29,6 +29,82 @@ TEST(CvFilterTest, PredictMatchesTheClosedForm) {
 }
 
 // Standing: F = [I 0; 0 0], Q = [q dt I, 0; 0, 0].
+// A covariance with every cross term non-zero (the block form of F P F^T
+// must not lean on zeros).
+Matrix4 CorrelatedCovariance(unsigned seed) {
+  std::mt19937 rng(seed);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  Matrix4 A;
+  for (int i = 0; i < 16; ++i) A.data()[i] = 0.3 * n01(rng);
+  return A * A.transpose() + 0.01 * Matrix4::Identity();
+}
+
+TEST(CvFilterTest, PredictIsFPFtPlusQForACorrelatedCovariance) {
+  Vector4 x;
+  x << 1.0, -2.0, 0.7, 0.2;
+  const Matrix4 P0 = CorrelatedCovariance(3);
+  CvFilter f = CvFilter::FromState(x, P0);
+  const double q = 0.4, dt = 0.05;
+  f.Predict(dt, q);
+  Matrix4 F = Matrix4::Identity();
+  F(0, 2) = F(1, 3) = dt;
+  Matrix4 Q = Matrix4::Zero();
+  Q.topLeftCorner<2, 2>() = Eigen::Matrix2d::Identity() * q * dt * dt * dt / 3;
+  Q.topRightCorner<2, 2>() = Q.bottomLeftCorner<2, 2>() = Eigen::Matrix2d::Identity() * q * dt * dt / 2;
+  Q.bottomRightCorner<2, 2>() = Eigen::Matrix2d::Identity() * q * dt;
+  EXPECT_LT((f.x() - F * x).cwiseAbs().maxCoeff(), 1e-15);
+  EXPECT_LT((f.P() - (F * P0 * F.transpose() + Q)).cwiseAbs().maxCoeff(), 1e-14);
+  ExpectSymmetricPsd(f.P());
+}
+
+// The range update with 1 to 4 anchors (the fixed-size paths M = 1..4) is
+// the Kalman update with the numeric Jacobian of |p - a_i|: mean, standard
+// form covariance P - K S K^T, NIS and log N(nu; 0, S).
+TEST(CvFilterTest, RangeUpdateIsTheKalmanUpdateForOneToFourAnchors) {
+  const std::vector<Eigen::Vector2d> all_anchors = {{0, -0.3}, {0, 0.3}, {-0.4, 0}, {0.2, 0.5}};
+  Vector4 x;
+  x << 3.0, 1.0, 0.5, -0.2;
+  for (int n = 1; n <= 4; ++n) {
+    SCOPED_TRACE(n);
+    const std::vector<Eigen::Vector2d> anchors(all_anchors.begin(), all_anchors.begin() + n);
+    const Matrix4 P0 = CorrelatedCovariance(10 + n);
+    Eigen::MatrixXd H = Eigen::MatrixXd::Zero(n, 4);
+    Eigen::VectorXd h(n), z(n);
+    const double step = 1e-6;
+    for (int i = 0; i < n; ++i) {
+      h(i) = (x.head<2>() - anchors[i]).norm();
+      for (int k = 0; k < 2; ++k) {
+        Eigen::Vector2d dp = Eigen::Vector2d::Zero();
+        dp(k) = step;
+        H(i, k) = ((x.head<2>() + dp - anchors[i]).norm() -
+                   (x.head<2>() - dp - anchors[i]).norm()) / (2 * step);
+      }
+      z(i) = h(i) + 0.05 * (i % 2 == 0 ? 1.0 : -1.0);
+    }
+    Eigen::MatrixXd R = Eigen::MatrixXd::Identity(n, n) * 0.0025;
+    if (n > 1) R(0, 1) = R(1, 0) = 0.001;
+    const Eigen::MatrixXd S = H * P0 * H.transpose() + R;
+    const Eigen::MatrixXd K = P0 * H.transpose() * S.inverse();
+    const Eigen::VectorXd nu = z - h;
+    const Vector4 x_expected = x + K * nu;
+    const Matrix4 P_expected = P0 - K * S * K.transpose();
+    const double nis_expected = nu.dot(S.inverse() * nu);
+    const double ll_expected = -0.5 * (nis_expected + std::log(S.determinant()) +
+                                       n * std::log(2 * M_PI));
+
+    CvFilter f = CvFilter::FromState(x, P0);
+    auto r = f.UpdateRanges(anchors, z, R, std::numeric_limits<double>::infinity());
+    ASSERT_TRUE(r.ok()) << r.status();
+    EXPECT_TRUE(r->applied);
+    EXPECT_EQ(r->dof, n);
+    EXPECT_NEAR(r->nis, nis_expected, 1e-6 * nis_expected);
+    EXPECT_NEAR(r->log_likelihood, ll_expected, 1e-6);
+    EXPECT_LT((f.x() - x_expected).cwiseAbs().maxCoeff(), 1e-7);
+    EXPECT_LT((f.P() - P_expected).cwiseAbs().maxCoeff(), 1e-7);
+    ExpectSymmetricPsd(f.P());
+  }
+}
+
 TEST(CvFilterTest, PredictStandingZeroesTheVelocityAndWalksThePosition) {
   Vector4 x;
   x << 1.0, 2.0, 0.8, -0.3;
