@@ -122,12 +122,24 @@ CvFilter CvFilter::FromAugmented(const Vector8& x, const Matrix8& P, unsigned ac
 
 namespace {
 
-// log N(innovation; 0, S) from the NIS and S's Cholesky factor L.
-template <typename MatrixL>
-double LogLikelihood(double nis, const MatrixL& L, int dof) {
+// Factors S into `llt` and scores the innovation against it: NIS and
+// log N(innovation; 0, S). An error when S is not positive definite.
+template <typename VectorNu, typename MatrixS>
+absl::StatusOr<UpdateResult> ScoreInnovation(const VectorNu& innovation, const MatrixS& S,
+                                             Eigen::LLT<MatrixS>* llt) {
+  llt->compute(S);
+  if (llt->info() != Eigen::Success || !S.allFinite()) {
+    return absl::InvalidArgumentError("innovation covariance is not positive definite");
+  }
+  UpdateResult result;
+  result.dof = static_cast<int>(innovation.size());
+  result.nis = innovation.dot(llt->solve(innovation));
+  const MatrixS L = llt->matrixL();
   const double log_det = 2.0 * L.diagonal().array().log().sum();
   constexpr double kLog2Pi = 1.8378770664093453;
-  return -0.5 * (nis + log_det + static_cast<double>(dof) * kLog2Pi);
+  result.log_likelihood =
+      -0.5 * (result.nis + log_det + static_cast<double>(result.dof) * kLog2Pi);
+  return result;
 }
 
 }  // namespace
@@ -138,17 +150,11 @@ absl::StatusOr<UpdateResult> CvFilter::UpdateMotion(const Eigen::Matrix<double, 
                                                     const Eigen::Matrix<double, M, M>& R,
                                                     double gate) {
   using MatrixM = Eigen::Matrix<double, M, M>;
-  const MatrixM S = H * P_ * H.transpose() + R;
-  Eigen::LLT<MatrixM> llt(S);
-  if (llt.info() != Eigen::Success || !S.allFinite()) {
-    return absl::InvalidArgumentError("innovation covariance is not positive definite");
-  }
-  UpdateResult result;
-  result.dof = static_cast<int>(innovation.size());
-  result.nis = innovation.dot(llt.solve(innovation));
-  const MatrixM L = llt.matrixL();
-  result.log_likelihood = LogLikelihood(result.nis, L, result.dof);
-  if (!(result.nis <= gate)) return result;  // gated (also catches NaN)
+  Eigen::LLT<MatrixM> llt;
+  absl::StatusOr<UpdateResult> scored =
+      ScoreInnovation(innovation, MatrixM(H * P_ * H.transpose() + R), &llt);
+  if (!scored.ok() || !(scored->nis <= gate)) return scored;  // gated (also catches NaN)
+  UpdateResult result = *scored;
   // K = P H^T S^-1, from S K^T = H P (S symmetric); column by column, as
   // Eigen's solve for a matrix right-hand side is its general blocked one.
   Eigen::Matrix<double, M, 4> Kt = H * P_;
@@ -179,17 +185,11 @@ absl::StatusOr<UpdateResult> CvFilter::Update(const Eigen::VectorXd& innovation,
   Ha.leftCols(4) = H;
   if (Hb.size() != 0) Ha.rightCols(kMaxRangeBiases) = Hb;
   const Matrix8 Pa = augmented_P();
-  const Eigen::MatrixXd S = Ha * Pa * Ha.transpose() + R;
-  Eigen::LLT<Eigen::MatrixXd> llt(S);
-  if (llt.info() != Eigen::Success || !S.allFinite()) {
-    return absl::InvalidArgumentError("innovation covariance is not positive definite");
-  }
-  UpdateResult result;
-  result.dof = static_cast<int>(innovation.size());
-  result.nis = innovation.dot(llt.solve(innovation));
-  const Eigen::MatrixXd L = llt.matrixL();
-  result.log_likelihood = LogLikelihood(result.nis, L, result.dof);
-  if (!(result.nis <= gate)) return result;  // gated (also catches NaN)
+  Eigen::LLT<Eigen::MatrixXd> llt;
+  absl::StatusOr<UpdateResult> scored =
+      ScoreInnovation(innovation, Eigen::MatrixXd(Ha * Pa * Ha.transpose() + R), &llt);
+  if (!scored.ok() || !(scored->nis <= gate)) return scored;  // gated (also catches NaN)
+  UpdateResult result = *scored;
   const Eigen::MatrixXd K = llt.solve(Ha * Pa).transpose();
   const Vector8 xa = augmented_x() + K * innovation;
   const Matrix8 I_KH = Matrix8::Identity() - K * Ha;
