@@ -9,6 +9,7 @@ simulator:
   scenario: default       # a named scene (server/sim/scenarios)
   uwb_rate_hz: 50         # ranging cycles per second
   camera_rate_hz: 15      # camera frames per second
+  uwb_latency_ms: 5       # capture -> ranges available
   camera_latency_ms: 100  # capture -> detections available
   bystanders: 2           # people besides the operator
   realtime_factor: 1      # 1 = wall-clock pace, 0 = as fast as possible

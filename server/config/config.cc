@@ -919,6 +919,14 @@ void ReadRoot(Context& ctx, const YAML::Node& root, TetherConfig* out) {
                    {"scenario", String(ctx, &s.scenario, false)},
                    {"uwb_rate_hz", Number(ctx, &s.uwb_rate_hz, Range::Positive())},
                    {"camera_rate_hz", Number(ctx, &s.camera_rate_hz, Range::Positive())},
+                   {"uwb_latency_ms",
+                    [&](const YAML::Node& v, const std::string& vp) {
+                      double ms = 0.0;
+                      if (ReadDouble(ctx, v, vp, &ms) &&
+                          CheckRange(ctx, v, vp, ms, Range::NonNegative())) {
+                        s.uwb_latency_s = ms / 1000.0;
+                      }
+                    }},
                    {"camera_latency_ms",
                     [&](const YAML::Node& v, const std::string& vp) {
                       double ms = 0.0;

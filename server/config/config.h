@@ -27,6 +27,7 @@ struct SimulatorConfig {
   std::string scenario = "default";  // a named scene (server/sim/scenarios)
   double uwb_rate_hz = 50.0;         // 50-100 Hz
   double camera_rate_hz = 15.0;      // 15-30 Hz
+  double uwb_latency_s = 0.005;      // capture -> ranges available (serial transfer)
   double camera_latency_s = 0.1;     // capture -> detections available
   int bystanders = 2;
   double realtime_factor = 1.0;      // 1 = wall-clock pace; 0 = as fast as possible

@@ -50,6 +50,7 @@ void CheckAccepted(const TetherConfig& c) {
   Check(c.camera.X_RC.matrix().allFinite(), "accepted: camera pose not finite");
   CheckFinite(c.simulator.uwb_rate_hz, "accepted: simulator.uwb_rate_hz");
   CheckFinite(c.simulator.camera_latency_s, "accepted: simulator.camera_latency_s");
+  CheckFinite(c.simulator.uwb_latency_s, "accepted: simulator.uwb_latency_s");
   CheckDuration(c.serial.latency, "accepted: serial.latency");
   CheckDuration(c.serial.stall_timeout, "accepted: serial.stall_timeout");
   CheckDuration(c.camera_input.latency, "accepted: camera_input.latency");

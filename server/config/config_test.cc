@@ -378,6 +378,7 @@ simulator:
   scenario: crossing
   uwb_rate_hz: 100
   camera_rate_hz: 30
+  uwb_latency_ms: 2.5
   camera_latency_ms: 120
   bystanders: 4
   realtime_factor: 0
@@ -402,6 +403,7 @@ service:
   EXPECT_EQ(c->simulator.scenario, "crossing");
   EXPECT_DOUBLE_EQ(c->simulator.uwb_rate_hz, 100);
   EXPECT_DOUBLE_EQ(c->simulator.camera_rate_hz, 30);
+  EXPECT_DOUBLE_EQ(c->simulator.uwb_latency_s, 0.0025);
   EXPECT_DOUBLE_EQ(c->simulator.camera_latency_s, 0.12);
   EXPECT_EQ(c->simulator.bystanders, 4);
   EXPECT_DOUBLE_EQ(c->simulator.realtime_factor, 0);

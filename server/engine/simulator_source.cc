@@ -1,5 +1,7 @@
 // The built-in simulator as a source.
 
+#include <algorithm>
+
 #include "server/engine/source.h"
 #include "server/sim/simulator.h"
 
@@ -56,10 +58,11 @@ absl::StatusOr<std::unique_ptr<SourceInterface>> MakeSimulatorSource(
     const config::TetherConfig& config, absl::Time start_time) {
   auto sim = sim::Simulator::Create(config, start_time);
   if (!sim.ok()) return sim.status();
-  // The reorder window covers the slowest sensor (the camera's perception
-  // latency) plus a margin for scheduling.
+  // The reorder window covers the slowest sensor (usually the camera's
+  // perception latency) plus a margin for scheduling.
   const absl::Duration window =
-      absl::Seconds(config.simulator.camera_latency_s) + absl::Milliseconds(20);
+      absl::Seconds(std::max(config.simulator.camera_latency_s, config.simulator.uwb_latency_s)) +
+      absl::Milliseconds(20);
   return std::unique_ptr<SourceInterface>(new SimulatorSource(std::move(*sim), window));
 }
 

@@ -123,6 +123,10 @@ absl::Status Validate(const config::TetherConfig& config, const SimulatorOptions
     return Invalid("simulator.camera_latency_s",
                    absl::StrCat("must be in [0, 10] s, got ", s.camera_latency_s));
   }
+  if (!(s.uwb_latency_s >= 0.0 && s.uwb_latency_s <= 10.0)) {
+    return Invalid("simulator.uwb_latency_s",
+                   absl::StrCat("must be in [0, 10] s, got ", s.uwb_latency_s));
+  }
   if (!(s.duration_s >= 0.0 && Finite(s.duration_s))) {
     return Invalid("simulator.duration_s", absl::StrCat("must be finite and >= 0, got ", s.duration_s));
   }
@@ -157,7 +161,6 @@ absl::Status Validate(const config::TetherConfig& config, const SimulatorOptions
                    absl::StrCat("needs one model per anchor (", config.uwb.anchors.size(), "), got ",
                                 o.true_range_offsets.size()));
   }
-  if (o.uwb_latency < absl::ZeroDuration()) return Invalid("options.uwb_latency", "must be >= 0");
   if (!(o.body_radius_m > 0.0)) return Invalid("options.body_radius_m", "must be > 0");
   if (!(o.nlos_bias_min_m >= 0.0 && o.nlos_bias_max_m >= o.nlos_bias_min_m)) {
     return Invalid("options.nlos_bias_m", "needs 0 <= min <= max");
@@ -243,7 +246,7 @@ absl::StatusOr<std::unique_ptr<Simulator>> Simulator::Create(const config::Tethe
   Stream& uwb = sim->streams_[kUwbStream];
   uwb.enabled = true;
   uwb.rate_hz = sc.uwb_rate_hz;
-  uwb.latency = options.uwb_latency;
+  uwb.latency = absl::Seconds(sc.uwb_latency_s);
   Stream& camera = sim->streams_[kCameraStream];
   camera.enabled = true;
   camera.rate_hz = sc.camera_rate_hz;

@@ -71,8 +71,7 @@ absl::Time CaptureTime(const SimEvent& event);
 // Simulator parameters that the service configuration does not carry.
 // The defaults are the documented models (docs/simulator.md).
 struct SimulatorOptions {
-  // ---- UWB ----
-  absl::Duration uwb_latency = absl::Milliseconds(5);
+  // ---- UWB ----  (the latency is the config's simulator.uwb_latency_s)
   // The sensor's true systematic offsets, one per anchor, as offset(measured) =
   // measured - true (the RangeOffsetModel convention). Empty: for each anchor,
   // the config anchor's offset model when it has one (so the service's

@@ -227,6 +227,11 @@ TEST(SimulatorTest, RejectsBadConfiguration) {
               HasSubstr("simulator.camera_latency_s"));
 
   config = MakeConfig("default", 1);
+  config.simulator.uwb_latency_s = -0.001;
+  EXPECT_THAT(Simulator::Create(config, Start()).status().message(),
+              HasSubstr("simulator.uwb_latency_s"));
+
+  config = MakeConfig("default", 1);
   config.uwb.anchors.clear();
   EXPECT_THAT(Simulator::Create(config, Start()).status().message(), HasSubstr("uwb.anchors"));
 
@@ -361,6 +366,22 @@ TEST(SimulatorTest, EventsAreOrderedWithSensorLatencies) {
   EXPECT_EQ(uwb[100].second.capture_time, Start() + absl::Seconds(2));
   const auto cams = Select<PersonDetections>(events);
   EXPECT_EQ(cams[15].second.capture_time, Start() + absl::Seconds(1));
+}
+
+TEST(SimulatorTest, UwbLatencyComesFromTheConfig) {
+  for (const double latency_s : {0.0, 0.0125}) {
+    auto config = MakeConfig("default", 1);
+    config.simulator.uwb_latency_s = latency_s;
+    auto sim = MakeSim(config);
+    const auto events = RunFor(sim.get(), 2.0);
+    int uwb = 0;
+    for (const SimEvent& e : events) {
+      if (!std::holds_alternative<UwbRanging>(e.payload)) continue;
+      ++uwb;
+      EXPECT_EQ(e.available_time - CaptureTime(e), absl::Seconds(latency_s)) << latency_s;
+    }
+    EXPECT_GT(uwb, 50) << latency_s;
+  }
 }
 
 TEST(SimulatorTest, DurationIsHonoured) {

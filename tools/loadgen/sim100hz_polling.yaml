@@ -6,6 +6,7 @@
 source: simulator
 simulator:
   uwb_rate_hz: 100
+  uwb_latency_ms: 0  # an instant radio: measurement -> receipt is the service's own latency
 service:
   max_streams: 2100
   cpu_wakeup_latency_us: 0
