@@ -65,3 +65,18 @@ if(TARGET tetherd)
     WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
   set_tests_properties(tether_loadgen_keepalive_closes_frozen PROPERTIES LABELS load TIMEOUT 25)
 endif()
+
+# tools/loadgen/load_targets.py, the runs docs/performance.md holds to the
+# targets, at a twentieth of the readers and 1 s windows: every run completes
+# and yields the figures the table needs (exit 1 otherwise).
+if(TARGET tetherd)
+  find_program(TETHER_PYTHON3 python3 PATHS /usr/bin NO_DEFAULT_PATH)
+  if(TETHER_PYTHON3)
+    add_test(NAME tether_load_targets_smoke
+      COMMAND ${TETHER_PYTHON3} ${CMAKE_CURRENT_LIST_DIR}/load_targets.py
+              --loadgen $<TARGET_FILE:tether_loadgen> --tetherd $<TARGET_FILE:tetherd>
+              --scale 0.05 --rounds 1 --duration_s 1 --stalled_duration_s 1 --warmup_s 1
+      WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+    set_tests_properties(tether_load_targets_smoke PROPERTIES LABELS load TIMEOUT 90)
+  endif()
+endif()
