@@ -247,6 +247,18 @@ Handler Number(Context& ctx, double* out, Range range = Range::Any()) {
   };
 }
 
+// A number written in one unit and stored in a larger one: *out = value /
+// per_unit (milliseconds in the file, seconds in the struct: per_unit 1000).
+// The range applies to the value as written.
+Handler NumberPer(Context& ctx, double* out, double per_unit, Range range) {
+  return [&ctx, out, per_unit, range](const YAML::Node& node, const std::string& path) {
+    double v = 0.0;
+    if (ReadDouble(ctx, node, path, &v) && CheckRange(ctx, node, path, v, range)) {
+      *out = v / per_unit;
+    }
+  };
+}
+
 // true or false (YAML 1.2 spellings only: a typo such as "ture" is an error,
 // not a silent false).
 Handler Boolean(Context& ctx, bool* out) {
@@ -920,21 +932,9 @@ void ReadRoot(Context& ctx, const YAML::Node& root, TetherConfig* out) {
                    {"uwb_rate_hz", Number(ctx, &s.uwb_rate_hz, Range::Positive())},
                    {"camera_rate_hz", Number(ctx, &s.camera_rate_hz, Range::Positive())},
                    {"uwb_latency_ms",
-                    [&](const YAML::Node& v, const std::string& vp) {
-                      double ms = 0.0;
-                      if (ReadDouble(ctx, v, vp, &ms) &&
-                          CheckRange(ctx, v, vp, ms, Range::NonNegative())) {
-                        s.uwb_latency_s = ms / 1000.0;
-                      }
-                    }},
+                    NumberPer(ctx, &s.uwb_latency_s, 1000.0, Range::NonNegative())},
                    {"camera_latency_ms",
-                    [&](const YAML::Node& v, const std::string& vp) {
-                      double ms = 0.0;
-                      if (ReadDouble(ctx, v, vp, &ms) &&
-                          CheckRange(ctx, v, vp, ms, Range::NonNegative())) {
-                        s.camera_latency_s = ms / 1000.0;
-                      }
-                    }},
+                    NumberPer(ctx, &s.camera_latency_s, 1000.0, Range::NonNegative())},
                    {"bystanders", Integer(ctx, &s.bystanders, Range::NonNegative())},
                    {"realtime_factor", Number(ctx, &s.realtime_factor, Range::NonNegative())},
                    {"duration_s", Number(ctx, &s.duration_s, Range::NonNegative())},
