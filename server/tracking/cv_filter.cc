@@ -134,8 +134,8 @@ absl::StatusOr<UpdateResult> ScoreInnovation(const VectorNu& innovation, const M
   UpdateResult result;
   result.dof = static_cast<int>(innovation.size());
   result.nis = innovation.dot(llt->solve(innovation));
-  const MatrixS L = llt->matrixL();
-  const double log_det = 2.0 * L.diagonal().array().log().sum();
+  // log det S = 2 sum log L_ii; the factor's diagonal, read in place.
+  const double log_det = 2.0 * llt->matrixLLT().diagonal().array().log().sum();
   constexpr double kLog2Pi = 1.8378770664093453;
   result.log_likelihood =
       -0.5 * (result.nis + log_det + static_cast<double>(result.dof) * kLog2Pi);
