@@ -4,7 +4,7 @@
 # when included rather than added as a subdirectory.
 add_executable(tether_loadgen ${CMAKE_CURRENT_LIST_DIR}/loadgen.cc)
 target_link_libraries(tether_loadgen PRIVATE tether_proto tether_common gRPC::grpc++ absl::flags
-  absl::flags_parse absl::flags_usage)
+  absl::flags_parse absl::flags_usage absl::synchronization)
 tether_set_warnings(tether_loadgen)
 
 # Smoke test: a few subscribers for 2 s against a tetherd it starts itself

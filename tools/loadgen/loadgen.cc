@@ -77,6 +77,7 @@
 #include "absl/flags/flag.h"
 #include "absl/flags/parse.h"
 #include "absl/flags/usage.h"
+#include "absl/synchronization/mutex.h"
 #include "grpcpp/grpcpp.h"
 #include "server/common/cpu_latency.h"
 #include "tether/v1/tracker.grpc.pb.h"
@@ -691,6 +692,10 @@ double WakeRoundTripUs(bool same_cpu, double seconds) {
 }
 
 int main(int argc, char** argv) {
+  // As in tetherd: Debian's Abseil checks every mutex acquisition (gRPC's
+  // own included) for lock-order cycles, about 5 % of this tool's samples under
+  // load (docs/performance.md); the readers' cost is what is measured here.
+  absl::SetMutexDeadlockDetectionMode(absl::OnDeadlockCycle::kIgnore);
   absl::SetProgramUsageMessage(
       "StreamTargetPose load generator: tether_loadgen --target HOST:PORT --subscribers N "
       "[--stalled M] [--duration_s S] [--max_rate_hz HZ] [--json FILE]");
