@@ -48,6 +48,10 @@ absl::StatusOr<std::unique_ptr<Engine>> Engine::Create(const config::TetherConfi
     *h->mutable_start_time() = protoconv::ToProto(engine->source_start_);
     engine->Record(header);
   }
+  // The status is whole before the loop's first pass: a client asking as
+  // soon as the server is up sees every sensor (with nothing counted yet),
+  // not an empty list.
+  engine->PublishSnapshot();
   return engine;
 }
 

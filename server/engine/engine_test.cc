@@ -90,6 +90,22 @@ TEST(EngineTest, PerFramePipelineIsSelectable) {
   EXPECT_GT(tracking, 50);
 }
 
+TEST(EngineTest, StatusListsTheSensorsBeforeTheLoopRuns) {
+  auto c = SimConfig(5);
+  auto source = MakeSimulatorSource(c, absl::FromUnixSeconds(1700000000));
+  ASSERT_TRUE(source.ok()) << source.status();
+  auto engine = Engine::Create(c, std::move(*source), EngineOptions());
+  ASSERT_TRUE(engine.ok()) << engine.status();
+  // Not started: what a client asking right after start-up would see.
+  const EngineStatus s = (*engine)->Status();
+  EXPECT_EQ(s.source, "simulator");
+  ASSERT_EQ(s.sensors.size(), 2u);
+  EXPECT_EQ(s.sensors[0].id, "uwb");
+  EXPECT_EQ(s.sensors[1].id, "camera");
+  EXPECT_EQ(s.sensors[0].counters.measurements, 0u);
+  EXPECT_EQ(s.estimates, 0u);
+}
+
 class ReplayTest : public ::testing::TestWithParam<config::Estimator> {};
 
 TEST_P(ReplayTest, ReplayReproducesTheOutputsExactly) {
