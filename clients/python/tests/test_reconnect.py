@@ -142,11 +142,20 @@ def test_tracks_stream_resubscribes_with_a_fresh_snapshot(restartable):
 
 
 def test_other_errors_are_not_retried(tetherd):
-    with TetherClient(tetherd.address, backoff=FAST) as client:
-        stream = client.stream_target_pose(max_rate_hz=-1, reconnect=True)
+    retried = []
+    # Bounded, so that a wrongly retried INVALID_ARGUMENT ends the test too.
+    backoff = Backoff(initial_s=0.05, max_s=0.5, max_attempts=3)
+    with TetherClient(tetherd.address, backoff=backoff) as client:
+        stream = client.stream_target_pose(
+            max_rate_hz=-1, reconnect=True,
+            on_reconnect=lambda attempt, error, delay: retried.append(error))
         with pytest.raises(InvalidArgument, match="max_rate_hz: "):
             next(stream)
-        assert stream.reconnects == 0
+    # INVALID_ARGUMENT is raised at once, never waited on and retried. (A
+    # retryable failure of the shared server's connection before the call got
+    # there, seen once in a loaded CI run, is retried as it should be.)
+    assert all(e.code in backoff.retry_codes for e in retried), retried
+    assert stream.reconnects == len(retried), (stream.reconnects, retried)
 
 
 def test_gives_up_after_max_attempts():
