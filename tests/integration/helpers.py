@@ -93,12 +93,12 @@ def max_gap(sequences):
 STALLED_CHANNEL_OPTIONS = [("grpc.http2.lookahead_bytes", 1024), ("grpc.http2.bdp_probe", 0)]
 
 
-def open_stalled_pose_stream(server):
-    """A StreamTargetPose call (with sources: big messages) that nobody reads
-    until the caller iterates it."""
+def open_stalled_pose_stream(server, include_sources=True):
+    """A StreamTargetPose call (by default with sources: big messages) on a
+    small-window channel, that nobody reads until the caller iterates it."""
     channel = server.channel(STALLED_CHANNEL_OPTIONS)
     return channel.unary_stream(
         "/tether.v1.Tracker/StreamTargetPose",
         request_serializer=tracker_pb2.StreamTargetPoseRequest.SerializeToString,
         response_deserializer=tracker_pb2.TargetPose.FromString)(
-            tracker_pb2.StreamTargetPoseRequest(include_sources=True))
+            tracker_pb2.StreamTargetPoseRequest(include_sources=include_sources))

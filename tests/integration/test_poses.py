@@ -143,3 +143,24 @@ def test_stalled_subscribers_do_not_slow_a_fast_one(tetherd, client):
     assert jump >= 100, f"largest gap {jump}: the stream was not stalled (or was queued)"
     for call in stalled:
         call.cancel()
+
+
+def test_a_reader_that_pauses_briefly_gets_every_pose_in_order(tetherd):
+    # A small window (1 KB, about three lean poses), so a pause of 10 poses
+    # leaves the rest waiting in the server, within the 16 a stream may fall
+    # behind: the server writes that backlog out, in order, when the reader
+    # resumes, and loses none.
+    stream = open_stalled_pose_stream(tetherd, include_sources=False)
+    poses = [next(stream) for _ in range(10)]
+    time.sleep(10 / UWB_RATE_HZ)
+    resumed = time.monotonic()
+    received = []
+    for _ in range(30):
+        poses.append(next(stream))
+        received.append(time.monotonic())
+    stream.cancel()
+    seqs = [p.sequence for p in poses]
+    assert all(b == a + 1 for a, b in zip(seqs, seqs[1:])), f"gaps or reorders: {seqs}"
+    # The backlog came at once: at this rate 8 poses would take 140 ms.
+    burst = sum(1 for t in received if t - resumed < 0.05)
+    assert burst >= 8, f"only {burst} poses within 50 ms of resuming: no backlog was written out"
