@@ -66,6 +66,21 @@ if(TARGET tetherd)
   set_tests_properties(tether_loadgen_keepalive_closes_frozen PROPERTIES LABELS load TIMEOUT 25)
 endif()
 
+# tether_socket_floor: the same fan-out with bare sockets between two
+# processes, no gRPC: the machine's own floor for the load generator's
+# figures (docs/performance.md). Smoke test: 20 connections of each kind for
+# 1 s; --check fails on a connection under half the rate or insane figures.
+add_executable(tether_socket_floor ${CMAKE_CURRENT_LIST_DIR}/socket_floor.cc)
+target_link_libraries(tether_socket_floor PRIVATE absl::flags absl::flags_parse absl::flags_usage
+  absl::synchronization Threads::Threads)
+tether_set_warnings(tether_socket_floor)
+foreach(transport unix tcp)
+  add_test(NAME tether_socket_floor_smoke_${transport}
+    COMMAND tether_socket_floor --transport ${transport} --connections 20 --warmup_s 0.5
+            --duration_s 1 --check)
+  set_tests_properties(tether_socket_floor_smoke_${transport} PROPERTIES LABELS load TIMEOUT 15)
+endforeach()
+
 # tools/loadgen/load_targets.py, the runs docs/performance.md holds to the
 # targets, at a twentieth of the readers and 1 s windows: every run completes
 # and yields the figures the table needs (exit 1 otherwise).
@@ -75,6 +90,7 @@ if(TARGET tetherd)
     add_test(NAME tether_load_targets_smoke
       COMMAND ${TETHER_PYTHON3} ${CMAKE_CURRENT_LIST_DIR}/load_targets.py
               --loadgen $<TARGET_FILE:tether_loadgen> --tetherd $<TARGET_FILE:tetherd>
+              --socket_floor $<TARGET_FILE:tether_socket_floor>
               --scale 0.05 --rounds 1 --duration_s 1 --stalled_duration_s 1 --warmup_s 1
       WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
     set_tests_properties(tether_load_targets_smoke PROPERTIES LABELS load TIMEOUT 90)

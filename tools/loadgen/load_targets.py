@@ -16,7 +16,13 @@ and runs, in this order (the stalled pair's order flips every round):
                completion-queue readers)
   1000-shared  1000 readers on one connection
 
-and judges them against the targets: p99 measurement_time -> receipt <= 2 ms
+After each run on connections of their own (100-own, 100-own-tcp, 1000-own)
+it runs tether_socket_floor with as many connections of the same kind for the
+same window: the same fan-out over bare sockets between two processes, no
+gRPC, no tetherd (publish -> receipt; --no-floor skips it). It shows what
+the machine allowed in those minutes.
+
+It judges the runs against the targets: p99 measurement_time -> receipt <= 2 ms
 (100 readers) or <= 20 ms (1000), no gaps, and for each stalled pair (same
 window) a p99 change under 20 % and server RSS growth under 50 MB. The table
 it prints (and writes with --markdown) is what docs/performance.md records.
@@ -43,6 +49,8 @@ RUNS = {
     "1000-own": (1000, ["--spawn_listen", "unix", "--reader_api", "cq"], 20.0),
     "1000-shared": (1000, ["--spawn_listen", "unix", "--channels", "1"], 20.0),
 }
+# name -> tether_socket_floor --transport, for the runs on their own connections
+FLOOR_TRANSPORT = {"100-own": "unix", "100-own-tcp": "tcp", "1000-own": "unix"}
 STALLED_P99_CHANGE = 0.20
 STALLED_RSS_GROWTH_MB = 50.0
 
@@ -82,6 +90,28 @@ def run_one(args, name, duration_s, scale):
     return result
 
 
+def run_floor(args, name, duration_s, scale):
+    """tether_socket_floor for run `name`'s connections: its JSON, or None."""
+    readers = max(1, int(round(RUNS[name][0] * scale)))
+    floor = args.socket_floor or os.path.join(args.build, "tools", "loadgen",
+                                              "tether_socket_floor")
+    cmd = [floor, "--connections", str(readers), "--transport", FLOOR_TRANSPORT[name],
+           "--warmup_s", str(min(args.warmup_s, 1.0)), "--duration_s", str(duration_s),
+           "--json", "-"]
+    proc = subprocess.run(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                          text=True)
+    if proc.returncode == 0:
+        for line in proc.stdout.splitlines():
+            if line.startswith("{"):
+                try:
+                    return json.loads(line)
+                except ValueError:
+                    break
+    print(f"load_targets: the socket floor for {name} failed (exit {proc.returncode}):\n"
+          f"{proc.stdout}", file=sys.stderr)
+    return None
+
+
 def judge(run, target_ms):
     """The verdict of one run against its p99 and gap targets."""
     p99 = run["latency_measurement_ms"]["p99"]
@@ -94,11 +124,23 @@ def fmt(x, digits=3):
     return "-" if x is None else f"{x:.{digits}f}"
 
 
+def floor_cell(floor):
+    """The socket floor's p99 and its two processes' CPU, or '-'."""
+    if floor is None:
+        return "-"
+    cpu = floor["writer_cpu_percent"] + floor["reader_cpu_percent"]
+    return f"{fmt(floor['latency_ms']['p99'])} ({fmt(cpu, 1)})"
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--build", default=os.path.join(ROOT, "build"), help="CMake build tree")
     p.add_argument("--loadgen", default="", help="tether_loadgen binary (default: in --build)")
     p.add_argument("--tetherd", default="", help="tetherd binary (default: in --build)")
+    p.add_argument("--socket_floor", default="",
+                   help="tether_socket_floor binary (default: in --build)")
+    p.add_argument("--floor", default=True, action=argparse.BooleanOptionalAction,
+                   help="after each run on own connections, the bare-socket floor")
     p.add_argument("--config", default=os.path.join(HERE, "sim100hz.yaml"),
                    help="tetherd --config for every run")
     p.add_argument("--rounds", type=int, default=3)
@@ -139,12 +181,23 @@ def main():
             print(f"round {r + 1} {name:12s} {run['started_utc']} p99 {fmt(lm['p99'])} ms, "
                   f"gaps {run['gaps']}, server {fmt(run['server']['cpu_pct_mean'], 1)} %",
                   flush=True)
+            if args.floor and name in FLOOR_TRANSPORT:
+                floor = run_floor(args, name, duration, args.scale)
+                if floor is None:
+                    failures += 1
+                    continue
+                run["socket_floor"] = floor
+                print(f"round {r + 1} {name:12s} socket floor p99 "
+                      f"{fmt(floor['latency_ms']['p99'])} ms, CPU "
+                      f"{fmt(floor['writer_cpu_percent'] + floor['reader_cpu_percent'], 1)} %",
+                      flush=True)
 
     lines = [
         "| round | run | UTC | window [s] | readers (+stalled) | rate min [Hz] | gaps | "
         "meas. -> receipt p50 / p99 / max [ms] | publish -> receipt p99 [ms] | "
-        "server CPU [%] | server RSS growth [MB] | wake-up two CPUs [us] | verdict |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "server CPU [%] | server RSS growth [MB] | wake-up two CPUs [us] | "
+        "socket floor p99 [ms] (CPU [%]) | verdict |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     by_round = {}
     for run in runs:
@@ -177,7 +230,8 @@ def main():
             f" | {fmt(run['rate_hz']['min'], 2)} | {run['gaps']} | "
             f"{fmt(lm['p50'])} / {fmt(lm['p99'])} / {fmt(lm['max'])} | "
             f"{fmt(run['latency_publish_ms']['p99'])} | {fmt(srv['cpu_pct_mean'], 1)} | "
-            f"{fmt(growth, 1)} | {fmt(run['wake_round_trip_us']['two_cpus'], 1)} | {verdict} |")
+            f"{fmt(growth, 1)} | {fmt(run['wake_round_trip_us']['two_cpus'], 1)} | "
+            f"{floor_cell(run.get('socket_floor'))} | {verdict} |")
     lines.append("")
     for name in names:
         if name in met:
