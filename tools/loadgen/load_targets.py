@@ -16,9 +16,10 @@ and runs, in this order (the stalled pair's order flips every round):
                completion-queue readers)
   1000-shared  1000 readers on one connection
 
-After each run on connections of their own (100-own, 100-own-tcp, 1000-own)
-it runs tether_socket_floor with as many connections of the same kind for the
-same window: the same fan-out over bare sockets between two processes, no
+After each run on connections of their own (100-own-tcp, 1000-own; for
+100-own, before the stalled pair, which stays back to back) it runs
+tether_socket_floor with as many connections of the same kind for the same
+window: the same fan-out over bare sockets between two processes, no
 gRPC, no tetherd (publish -> receipt; --no-floor skips it). It shows what
 the machine allowed in those minutes.
 
@@ -112,6 +113,13 @@ def run_floor(args, name, duration_s, scale):
     return None
 
 
+def print_floor(r, name, floor):
+    if floor is not None:
+        cpu = floor["writer_cpu_percent"] + floor["reader_cpu_percent"]
+        print(f"round {r + 1} {name:12s} socket floor p99 {fmt(floor['latency_ms']['p99'])} ms, "
+              f"CPU {fmt(cpu, 1)} %", flush=True)
+
+
 def judge(run, target_ms):
     """The verdict of one run against its p99 and gap targets."""
     p99 = run["latency_measurement_ms"]["p99"]
@@ -168,9 +176,18 @@ def main():
         if r % 2 == 1 and "100-own" in order and "100-stalled" in order:
             a, b = order.index("100-own"), order.index("100-stalled")
             order[a], order[b] = order[b], order[a]
+        pair = [n for n in order if n in ("100-own", "100-stalled")]
+        pair_floor = None
         for name in order:
             paired = name in ("100-own", "100-stalled") and "100-stalled" in names
             duration = args.stalled_duration_s if paired else args.duration_s
+            # The floor of a run comes right after it; for the stalled pair,
+            # before the pair, which stays back to back.
+            floor = None
+            if args.floor and paired and name == pair[0] and "100-own" in pair:
+                pair_floor = run_floor(args, "100-own", duration, args.scale)
+                failures += pair_floor is None
+                print_floor(r, "100-own", pair_floor)
             run = run_one(args, name, duration, args.scale)
             if run is None:
                 failures += 1
@@ -181,16 +198,14 @@ def main():
             print(f"round {r + 1} {name:12s} {run['started_utc']} p99 {fmt(lm['p99'])} ms, "
                   f"gaps {run['gaps']}, server {fmt(run['server']['cpu_pct_mean'], 1)} %",
                   flush=True)
-            if args.floor and name in FLOOR_TRANSPORT:
+            if name == "100-own" and paired:
+                floor = pair_floor
+            elif args.floor and name in FLOOR_TRANSPORT:
                 floor = run_floor(args, name, duration, args.scale)
-                if floor is None:
-                    failures += 1
-                    continue
+                failures += floor is None
+                print_floor(r, name, floor)
+            if floor is not None:
                 run["socket_floor"] = floor
-                print(f"round {r + 1} {name:12s} socket floor p99 "
-                      f"{fmt(floor['latency_ms']['p99'])} ms, CPU "
-                      f"{fmt(floor['writer_cpu_percent'] + floor['reader_cpu_percent'], 1)} %",
-                      flush=True)
 
     lines = [
         "| round | run | UTC | window [s] | readers (+stalled) | rate min [Hz] | gaps | "
