@@ -58,7 +58,8 @@ ABSL_FLAG(double, rate_hz, 100, "messages a second on every connection");
 ABSL_FLAG(int, message_bytes, 294, "bytes a message (>= 16: sequence and stamp)");
 ABSL_FLAG(int, ack_bytes, 26, "bytes the reader sends back for each message (0 = none)");
 ABSL_FLAG(int, writer_threads, 3, "threads that send (0 = the ticking thread sends)");
-ABSL_FLAG(int, reader_threads, 1, "reader threads, each with its own epoll and share of the connections");
+ABSL_FLAG(int, reader_threads, 1,
+          "reader threads, each with its own epoll and share of the connections");
 ABSL_FLAG(double, warmup_s, 1, "time before measuring [s]");
 ABSL_FLAG(double, duration_s, 10, "measurement window [s]");
 ABSL_FLAG(std::string, json, "", "also write the results as JSON to this file ('-' = stdout)");
@@ -149,8 +150,8 @@ struct Receipt {
 
 // The reader child's summary, sent to the writer over a pipe.
 struct ReaderReport {
-  int64_t messages = 0;          // in the window
-  int64_t cpu_ns = 0;            // over the window
+  int64_t messages = 0;  // in the window
+  int64_t cpu_ns = 0;    // over the window
   int64_t window_ns = 0;
   int64_t min_per_connection = 0;  // fewest messages one connection got in the window
   float p50_us = NAN, p99_us = NAN, max_us = NAN;
@@ -243,7 +244,8 @@ ReaderReport RunReader(const std::vector<int>& fds, int threads, int message_byt
   }
   rep.messages = static_cast<int64_t>(lat.size());
   rep.min_per_connection = conns.empty() ? 0 : conns[0].in_window;
-  for (const Conn& c : conns) rep.min_per_connection = std::min(rep.min_per_connection, c.in_window);
+  for (const Conn& c : conns)
+    rep.min_per_connection = std::min(rep.min_per_connection, c.in_window);
   rep.p50_us = At(&lat, 0.50);
   rep.p99_us = At(&lat, 0.99);
   rep.max_us = lat.empty() ? NAN : *std::max_element(lat.begin(), lat.end());
@@ -484,25 +486,24 @@ int main(int argc, char** argv) {
 
   const std::string json_path = absl::GetFlag(FLAGS_json);
   if (!json_path.empty()) {
-    const std::string json = "{\"connections\": " + std::to_string(n) + ", \"transport\": \"" +
-                             transport + "\", \"rate_hz\": " + Num(rate_hz) +
-                             ", \"message_bytes\": " + std::to_string(message_bytes) +
-                             ", \"ack_bytes\": " + std::to_string(ack_bytes) +
-                             ", \"writer_threads\": " + std::to_string(writer_threads) +
-                             ", \"reader_threads\": " + std::to_string(reader_threads) +
-                             ", \"duration_s\": " + Num(window_s) +
-                             ", \"receipts\": " + std::to_string(rep.messages) +
-                             ", \"min_rate_hz\": " + Num(min_rate) +
-                             ", \"latency_ms\": {\"p50\": " + Num(rep.p50_us / 1e3) +
-                             ", \"p99\": " + Num(rep.p99_us / 1e3) +
-                             ", \"max\": " + Num(rep.max_us / 1e3) + "}" +
-                             ", \"first_receipt_ms\": {\"p50\": " + Num(rep.first_p50_us / 1e3) +
-                             ", \"p99\": " + Num(rep.first_p99_us / 1e3) + "}" +
-                             ", \"spread_ms\": {\"p50\": " + Num(rep.spread_p50_us / 1e3) +
-                             ", \"p99\": " + Num(rep.spread_p99_us / 1e3) + "}" +
-                             ", \"skipped_sends\": " + std::to_string(window_skips.load()) +
-                             ", \"writer_cpu_percent\": " + Num(writer_cpu) +
-                             ", \"reader_cpu_percent\": " + Num(reader_cpu) + "}\n";
+    const std::string json =
+        "{\"connections\": " + std::to_string(n) + ", \"transport\": \"" + transport +
+        "\", \"rate_hz\": " + Num(rate_hz) +
+        ", \"message_bytes\": " + std::to_string(message_bytes) +
+        ", \"ack_bytes\": " + std::to_string(ack_bytes) +
+        ", \"writer_threads\": " + std::to_string(writer_threads) +
+        ", \"reader_threads\": " + std::to_string(reader_threads) +
+        ", \"duration_s\": " + Num(window_s) + ", \"receipts\": " + std::to_string(rep.messages) +
+        ", \"min_rate_hz\": " + Num(min_rate) +
+        ", \"latency_ms\": {\"p50\": " + Num(rep.p50_us / 1e3) +
+        ", \"p99\": " + Num(rep.p99_us / 1e3) + ", \"max\": " + Num(rep.max_us / 1e3) + "}" +
+        ", \"first_receipt_ms\": {\"p50\": " + Num(rep.first_p50_us / 1e3) +
+        ", \"p99\": " + Num(rep.first_p99_us / 1e3) + "}" +
+        ", \"spread_ms\": {\"p50\": " + Num(rep.spread_p50_us / 1e3) +
+        ", \"p99\": " + Num(rep.spread_p99_us / 1e3) + "}" +
+        ", \"skipped_sends\": " + std::to_string(window_skips.load()) +
+        ", \"writer_cpu_percent\": " + Num(writer_cpu) +
+        ", \"reader_cpu_percent\": " + Num(reader_cpu) + "}\n";
     if (json_path == "-") {
       std::fputs(json.c_str(), stdout);
     } else {
