@@ -16,6 +16,7 @@
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
+#include "server/config/yaml_describe.h"
 #include "yaml-cpp/yaml.h"
 
 namespace tether::camera_input {
@@ -39,34 +40,17 @@ class Problems {
   std::vector<std::string> lines_;
 };
 
-std::string Describe(const YAML::Node& node) {
-  switch (node.Type()) {
-    case YAML::NodeType::Null:
-      return "null";
-    case YAML::NodeType::Scalar: {
-      std::string text = node.Scalar();
-      if (text.size() > 40) text = text.substr(0, 37) + "...";
-      return absl::StrCat("\"", text, "\"");
-    }
-    case YAML::NodeType::Sequence:
-      return "a list";
-    case YAML::NodeType::Map:
-      return "a mapping";
-    case YAML::NodeType::Undefined:
-      break;
-  }
-  return "nothing";
-}
-
 // A finite number written as a plain scalar (a quoted "5" is a string).
 std::optional<double> ReadNumber(Problems& p, const YAML::Node& node, const std::string& key) {
   double v = 0.0;
   if (!node.IsScalar() || node.Tag() == "!" || !absl::SimpleAtod(node.Scalar(), &v)) {
-    p.Add(node.Mark(), key, absl::StrCat("expected a number, got ", Describe(node)));
+    p.Add(node.Mark(), key,
+          absl::StrCat("expected a number, got ", config::DescribeYamlNode(node)));
     return std::nullopt;
   }
   if (!std::isfinite(v)) {
-    p.Add(node.Mark(), key, absl::StrCat("must be a finite number, got ", Describe(node)));
+    p.Add(node.Mark(), key,
+          absl::StrCat("must be a finite number, got ", config::DescribeYamlNode(node)));
     return std::nullopt;
   }
   return v;
@@ -112,7 +96,8 @@ void ReadDistortion(Problems& p, const YAML::Node& node, models::Distortion* d) 
   }
   if (!node.IsMap()) {
     p.Add(node.Mark(), "distortion",
-          absl::StrCat("expected a mapping {k1, k2, p1, p2, k3} or a list, got ", Describe(node)));
+          absl::StrCat("expected a mapping {k1, k2, p1, p2, k3} or a list, got ",
+                       config::DescribeYamlNode(node)));
     return;
   }
   for (const auto& kv : node) {
@@ -149,7 +134,7 @@ absl::StatusOr<SequenceIntrinsics> ParseIntrinsics(const std::string& text,
     problems.Add(root.Mark(), "",
                  absl::StrCat("expected a mapping with fx, fy, cx, cy, width, height, "
                               "depth_scale, got ",
-                              Describe(root)));
+                              config::DescribeYamlNode(root)));
     return problems.ToStatus();
   }
 

@@ -1,6 +1,6 @@
 # Configuration: the YAML schema (docs/configuration.md) read into TetherConfig.
 tether_library(NAME tether_config
-  SRCS config.cc
+  SRCS config.cc yaml_describe.cc
   PUBLIC_DEPS tether_models absl::status absl::statusor absl::time absl::strings absl::str_format
   DEPS yaml-cpp)
 

@@ -27,6 +27,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
+#include "server/config/yaml_describe.h"
 #include "yaml-cpp/eventhandler.h"
 #include "yaml-cpp/yaml.h"
 
@@ -105,26 +106,6 @@ std::string Join(const std::string& path, const std::string& key) {
 }
 std::string Index(const std::string& path, size_t i) { return absl::StrCat(path, "[", i, "]"); }
 
-// A short description of a node for "expected X, got Y" messages.
-std::string Describe(const YAML::Node& node) {
-  switch (node.Type()) {
-    case YAML::NodeType::Null:
-      return "null";
-    case YAML::NodeType::Scalar: {
-      std::string text = node.Scalar();
-      if (text.size() > 40) text = text.substr(0, 37) + "...";
-      return absl::StrCat("\"", text, "\"");
-    }
-    case YAML::NodeType::Sequence:
-      return "a sequence";
-    case YAML::NodeType::Map:
-      return "a mapping";
-    case YAML::NodeType::Undefined:
-      break;
-  }
-  return "nothing";
-}
-
 // A scalar written with quotes ('1.5' or "1.5") is a string, not a number.
 bool IsPlainScalar(const YAML::Node& node) { return node.IsScalar() && node.Tag() != "!"; }
 
@@ -181,19 +162,20 @@ bool ReadDouble(Context& ctx, const YAML::Node& node, const std::string& path, d
   if (!IsPlainScalar(node)) {
     ctx.Add(node.Mark(), path,
             absl::StrCat("expected a number, got ", node.IsScalar() ? "the string " : "",
-                         Describe(node)));
+                         DescribeYamlNode(node)));
     return false;
   }
   double value = 0.0;
   if (!absl::SimpleAtod(node.Scalar(), &value)) {
     // YAML spells infinities and NaN as .inf / .nan.
     if (!YAML::convert<double>::decode(node, value)) {
-      ctx.Add(node.Mark(), path, absl::StrCat("expected a number, got ", Describe(node)));
+      ctx.Add(node.Mark(), path, absl::StrCat("expected a number, got ", DescribeYamlNode(node)));
       return false;
     }
   }
   if (!std::isfinite(value)) {
-    ctx.Add(node.Mark(), path, absl::StrCat("must be a finite number, got ", Describe(node)));
+    ctx.Add(node.Mark(), path,
+            absl::StrCat("must be a finite number, got ", DescribeYamlNode(node)));
     return false;
   }
   *out = value;
@@ -213,10 +195,10 @@ bool ReadInteger(Context& ctx, const YAML::Node& node, const std::string& path, 
                            std::numeric_limits<Int>::max(), "], got ", node.Scalar()));
       return false;
     }
-    ctx.Add(
-        node.Mark(), path,
-        absl::StrCat("expected an integer", std::is_unsigned<Int>::value ? " >= 0" : "", ", got ",
-                     node.IsScalar() && !IsPlainScalar(node) ? "the string " : "", Describe(node)));
+    ctx.Add(node.Mark(), path,
+            absl::StrCat("expected an integer", std::is_unsigned<Int>::value ? " >= 0" : "",
+                         ", got ", node.IsScalar() && !IsPlainScalar(node) ? "the string " : "",
+                         DescribeYamlNode(node)));
     return false;
   }
   *out = value;
@@ -268,7 +250,8 @@ Handler Boolean(Context& ctx, bool* out) {
       *out = v == "true";
       return;
     }
-    ctx.Add(node.Mark(), path, absl::StrCat("expected true or false, got ", Describe(node)));
+    ctx.Add(node.Mark(), path,
+            absl::StrCat("expected true or false, got ", DescribeYamlNode(node)));
   };
 }
 
@@ -336,7 +319,7 @@ Handler String(Context& ctx, std::string* out, bool allow_empty) {
       return;
     }
     if (!node.IsScalar()) {
-      ctx.Add(node.Mark(), path, absl::StrCat("expected a string, got ", Describe(node)));
+      ctx.Add(node.Mark(), path, absl::StrCat("expected a string, got ", DescribeYamlNode(node)));
       return;
     }
     if (node.Scalar().empty() && !allow_empty) {
@@ -359,7 +342,8 @@ Handler Enum(Context& ctx, E* out, std::vector<std::pair<std::string, E>> values
       names.push_back(name);
     }
     ctx.Add(node.Mark(), path,
-            absl::StrCat("expected one of ", absl::StrJoin(names, ", "), "; got ", Describe(node)));
+            absl::StrCat("expected one of ", absl::StrJoin(names, ", "), "; got ",
+                         DescribeYamlNode(node)));
   };
 }
 
@@ -391,14 +375,15 @@ bool ReadMap(Context& ctx, const YAML::Node& node, const std::string& path,
   std::set<std::string> seen;
   if (!node.IsNull()) {
     if (!node.IsMap()) {
-      ctx.Add(node.Mark(), path, absl::StrCat("expected a mapping, got ", Describe(node)));
+      ctx.Add(node.Mark(), path, absl::StrCat("expected a mapping, got ", DescribeYamlNode(node)));
       return false;
     }
     for (auto it = node.begin(); it != node.end(); ++it) {
       const YAML::Node key = it->first;
       const YAML::Node value = it->second;
       if (!key.IsScalar()) {
-        ctx.Add(key.Mark(), path, absl::StrCat("expected a plain key, got ", Describe(key)));
+        ctx.Add(key.Mark(), path,
+                absl::StrCat("expected a plain key, got ", DescribeYamlNode(key)));
         continue;
       }
       const std::string& name = key.Scalar();
@@ -429,7 +414,7 @@ bool ReadMap(Context& ctx, const YAML::Node& node, const std::string& path,
 bool ReadSequence(Context& ctx, const YAML::Node& node, const std::string& path,
                   const std::function<void(const YAML::Node&, const std::string&)>& element) {
   if (!node.IsSequence()) {
-    ctx.Add(node.Mark(), path, absl::StrCat("expected a sequence, got ", Describe(node)));
+    ctx.Add(node.Mark(), path, absl::StrCat("expected a sequence, got ", DescribeYamlNode(node)));
     return false;
   }
   for (size_t i = 0; i < node.size(); ++i) {
@@ -460,7 +445,7 @@ void ReadOffset(Context& ctx, const YAML::Node& node, const std::string& path,
                   ctx.Add(row.Mark(), rp,
                           absl::StrCat("expected a pair [measured_distance_m, offset_m], got ",
                                        row.IsSequence() ? absl::StrCat("a sequence of ", row.size())
-                                                        : Describe(row)));
+                                                        : DescribeYamlNode(row)));
                   return;
                 }
                 double d = 0.0, off = 0.0;
@@ -775,7 +760,7 @@ void ReadRoot(Context& ctx, const YAML::Node& root, TetherConfig* out) {
   ctx.Remember("", root.Mark());
   if (!root.IsNull() && !root.IsMap()) {
     ctx.Add(root.Mark(), "",
-            absl::StrCat("expected a mapping at the top level, got ", Describe(root)));
+            absl::StrCat("expected a mapping at the top level, got ", DescribeYamlNode(root)));
     return;
   }
   ReadMap(
