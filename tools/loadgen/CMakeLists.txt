@@ -71,6 +71,7 @@ endif()
 # figures (docs/performance.md). Smoke test: 20 connections of each kind for
 # 1 s; --check fails on a connection under half the rate or insane figures.
 add_executable(tether_socket_floor ${CMAKE_CURRENT_LIST_DIR}/socket_floor.cc)
+target_include_directories(tether_socket_floor PRIVATE ${PROJECT_SOURCE_DIR})
 target_link_libraries(tether_socket_floor PRIVATE absl::flags absl::flags_parse absl::flags_usage
   absl::synchronization Threads::Threads)
 tether_set_warnings(tether_socket_floor)

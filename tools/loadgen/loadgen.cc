@@ -43,10 +43,11 @@
 // share the cores, and the subscribers' receive work, which in a deployment
 // runs on the AGV controllers and dashboards, competes with the server's.
 
+#include <dirent.h>
 #include <fcntl.h>
 #include <netinet/in.h>
-#include <signal.h>
 #include <sched.h>
+#include <signal.h>
 #include <sys/prctl.h>
 #include <sys/resource.h>
 #include <sys/socket.h>
@@ -55,15 +56,14 @@
 
 #include <algorithm>
 #include <atomic>
+#include <cerrno>
 #include <chrono>
 #include <cinttypes>
 #include <cmath>
-#include <cerrno>
 #include <condition_variable>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
-#include <dirent.h>
 #include <fstream>
 #include <functional>
 #include <map>
@@ -81,6 +81,7 @@
 #include "grpcpp/grpcpp.h"
 #include "server/common/cpu_latency.h"
 #include "tether/v1/tracker.grpc.pb.h"
+#include "tools/loadgen/stats.h"
 
 ABSL_FLAG(std::string, target, "127.0.0.1:50051", "tetherd address (HOST:PORT or unix:PATH)");
 ABSL_FLAG(int, subscribers, 10, "subscribers that read every pose");
@@ -137,6 +138,8 @@ ABSL_FLAG(double, check_min_rate_hz, 1, "with --check: the lowest acceptable per
 namespace {
 
 namespace tv1 = tether::v1;
+using tether::loadgen::JsonNumber;
+using tether::loadgen::Quantile;
 
 int64_t WallNs() {
   return std::chrono::duration_cast<std::chrono::nanoseconds>(
@@ -605,23 +608,12 @@ Percentiles Summarise(std::vector<float>* v) {
   Percentiles p;
   p.n = v->size();
   if (v->empty()) return p;
-  auto at = [&](double q) {
-    const size_t k = std::min(v->size() - 1, static_cast<size_t>(q * (v->size() - 1) + 0.5));
-    std::nth_element(v->begin(), v->begin() + k, v->end());
-    return (*v)[k] / 1e3;  // ms
-  };
+  auto at = [&](double q) { return Quantile(v, q) / 1e3; };  // ms
   p.p50 = at(0.50);
   p.p99 = at(0.99);
   p.max = *std::max_element(v->begin(), v->end()) / 1e3;
   p.min = *std::min_element(v->begin(), v->end()) / 1e3;
   return p;
-}
-
-std::string Num(double x) {
-  if (!std::isfinite(x)) return "null";
-  char buf[64];
-  std::snprintf(buf, sizeof(buf), "%.6g", x);
-  return buf;
 }
 
 }  // namespace
@@ -1127,8 +1119,8 @@ int main(int argc, char** argv) {
     j << "{\n  \"target\": \"" << target << "\",\n"
       << "  \"cpus_allowed\": \"" << self_allowed << "\",\n"
       << "  \"server_cpus_allowed\": \"" << server_allowed << "\",\n"
-      << "  \"wake_round_trip_us\": {\"two_cpus\": " << Num(wake_cross_us)
-      << ", \"one_cpu\": " << Num(wake_same_us) << "},\n"
+      << "  \"wake_round_trip_us\": {\"two_cpus\": " << JsonNumber(wake_cross_us)
+      << ", \"one_cpu\": " << JsonNumber(wake_same_us) << "},\n"
       << "  \"cpu_latency_limit_us\": "
       << (cpu_latency_limit_us < 0 ? "null" : std::to_string(cpu_latency_limit_us)) << ",\n"
       << "  \"reader_api\": \"" << reader_api << "\",\n"
@@ -1138,36 +1130,42 @@ int main(int argc, char** argv) {
       << "  \"frozen_connections_closed\": " << frozen_states.closed_by_peer << ",\n"
       << "  \"frozen_connections_open\": " << frozen_states.established << ",\n"
       << "  \"connections\": " << n_reader_channels + n_stalled_total << ",\n"
-      << "  \"max_rate_hz\": " << Num(absl::GetFlag(FLAGS_max_rate_hz)) << ",\n"
-      << "  \"duration_s\": " << Num(duration_s) << ",\n  \"warmup_s\": " << Num(warmup_s) << ",\n"
+      << "  \"max_rate_hz\": " << JsonNumber(absl::GetFlag(FLAGS_max_rate_hz)) << ",\n"
+      << "  \"duration_s\": " << JsonNumber(duration_s)
+      << ",\n  \"warmup_s\": " << JsonNumber(warmup_s) << ",\n"
       << "  \"streams_failed\": " << failed << ",\n"
       << "  \"streams_ended_early\": " << streams_failed_early << ",\n"
-      << "  \"rate_hz\": {\"mean\": " << Num(rate_mean) << ", \"min\": " << Num(rate_min)
-      << ", \"max\": " << Num(rate_max) << "},\n"
+      << "  \"rate_hz\": {\"mean\": " << JsonNumber(rate_mean)
+      << ", \"min\": " << JsonNumber(rate_min) << ", \"max\": " << JsonNumber(rate_max) << "},\n"
       << "  \"poses\": " << received << ",\n  \"gaps\": " << gaps << ",\n"
       << "  \"readers_with_gaps\": " << with_gaps << ",\n  \"reordered\": " << reordered << ",\n"
       << "  \"readers_without_poses\": " << silent << ",\n"
       << "  \"stalled_poses\": " << (stalled_frozen ? "null" : std::to_string(stalled_received))
       << ",\n"
-      << "  \"latency_measurement_ms\": {\"p50\": " << Num(pm.p50) << ", \"p99\": " << Num(pm.p99)
-      << ", \"max\": " << Num(pm.max) << ", \"n\": " << pm.n << "},\n"
-      << "  \"latency_publish_ms\": {\"p50\": " << Num(pp.p50) << ", \"p99\": " << Num(pp.p99)
-      << ", \"max\": " << Num(pp.max) << ", \"min\": " << Num(pp.min) << "},\n"
-      << "  \"pose_first_receipt_ms\": {\"p50\": " << Num(pfirst.p50) << ", \"p99\": "
-      << Num(pfirst.p99) << ", \"max\": " << Num(pfirst.max) << ", \"n\": " << pfirst.n
+      << "  \"latency_measurement_ms\": {\"p50\": " << JsonNumber(pm.p50)
+      << ", \"p99\": " << JsonNumber(pm.p99) << ", \"max\": " << JsonNumber(pm.max)
+      << ", \"n\": " << pm.n << "},\n"
+      << "  \"latency_publish_ms\": {\"p50\": " << JsonNumber(pp.p50)
+      << ", \"p99\": " << JsonNumber(pp.p99) << ", \"max\": " << JsonNumber(pp.max)
+      << ", \"min\": " << JsonNumber(pp.min) << "},\n"
+      << "  \"pose_first_receipt_ms\": {\"p50\": " << JsonNumber(pfirst.p50)
+      << ", \"p99\": " << JsonNumber(pfirst.p99) << ", \"max\": " << JsonNumber(pfirst.max)
+      << ", \"n\": " << pfirst.n << "},\n"
+      << "  \"pose_spread_ms\": {\"p50\": " << JsonNumber(pspread.p50)
+      << ", \"p99\": " << JsonNumber(pspread.p99) << ", \"max\": " << JsonNumber(pspread.max)
       << "},\n"
-      << "  \"pose_spread_ms\": {\"p50\": " << Num(pspread.p50) << ", \"p99\": "
-      << Num(pspread.p99) << ", \"max\": " << Num(pspread.max) << "},\n"
-      << "  \"server\": {\"pid\": " << server_pid << ", \"cpu_pct_first_s\": " << Num(srv_first)
-      << ", \"cpu_pct_last_s\": " << Num(srv_last) << ", \"cpu_pct_mean\": " << Num(srv_mean)
-      << ", \"rss_mb_start\": " << Num(srv0 ? srv0->rss_mb : NAN)
-      << ", \"rss_mb_end\": " << Num(srv1 ? srv1->rss_mb : NAN)
-      << ", \"rss_mb_peak\": " << Num(srv_hwm) << ", \"threads\": " << (srv1 ? srv1->threads : 0)
-      << ",\n    \"rss_mb_series\": [";
+      << "  \"server\": {\"pid\": " << server_pid
+      << ", \"cpu_pct_first_s\": " << JsonNumber(srv_first)
+      << ", \"cpu_pct_last_s\": " << JsonNumber(srv_last)
+      << ", \"cpu_pct_mean\": " << JsonNumber(srv_mean)
+      << ", \"rss_mb_start\": " << JsonNumber(srv0 ? srv0->rss_mb : NAN)
+      << ", \"rss_mb_end\": " << JsonNumber(srv1 ? srv1->rss_mb : NAN)
+      << ", \"rss_mb_peak\": " << JsonNumber(srv_hwm)
+      << ", \"threads\": " << (srv1 ? srv1->threads : 0) << ",\n    \"rss_mb_series\": [";
     for (size_t i = 0; i < server_samples.size(); ++i) {
-      j << (i ? ", " : "") << Num(server_samples[i].ok ? server_samples[i].rss_mb : NAN);
+      j << (i ? ", " : "") << JsonNumber(server_samples[i].ok ? server_samples[i].rss_mb : NAN);
     }
-    j << "]},\n  \"loadgen_cpu_pct_mean\": " << Num(self_mean) << "\n}\n";
+    j << "]},\n  \"loadgen_cpu_pct_mean\": " << JsonNumber(self_mean) << "\n}\n";
     if (json_path == "-") {
       std::fputs(j.str().c_str(), stdout);
     } else {
@@ -1187,7 +1185,7 @@ int main(int argc, char** argv) {
       problems.push_back(std::to_string(stalled_received) + " poses read by stalled subscribers");
     }
     if (n_active > 0 && !(rate_min >= absl::GetFlag(FLAGS_check_min_rate_hz))) {
-      problems.push_back("min rate " + Num(rate_min) + " Hz < --check_min_rate_hz");
+      problems.push_back("min rate " + JsonNumber(rate_min) + " Hz < --check_min_rate_hz");
     }
     if (n_active > 0 && !(pm.p50 > 0 && pm.max < 1000)) {
       problems.push_back("measurement latency not in (0, 1000) ms");

@@ -51,6 +51,7 @@
 #include "absl/flags/parse.h"
 #include "absl/flags/usage.h"
 #include "absl/synchronization/mutex.h"
+#include "tools/loadgen/stats.h"
 
 ABSL_FLAG(int, connections, 100, "connections, one reader each");
 ABSL_FLAG(std::string, transport, "unix", "'unix' (socketpair) or 'tcp' (loopback, TCP_NODELAY)");
@@ -68,6 +69,9 @@ ABSL_FLAG(bool, check, false,
           "figures are sane (smoke test)");
 
 namespace {
+
+using tether::loadgen::JsonNumber;
+using tether::loadgen::Quantile;
 
 int64_t MonoNs() {
   timespec ts;
@@ -160,13 +164,6 @@ struct ReaderReport {
   int64_t ack_skips = 0;  // answers that would have blocked
 };
 
-float At(std::vector<float>* v, double q) {
-  if (v->empty()) return NAN;
-  const size_t k = std::min(v->size() - 1, static_cast<size_t>(q * (v->size() - 1) + 0.5));
-  std::nth_element(v->begin(), v->begin() + k, v->end());
-  return (*v)[k];
-}
-
 // The child: reads until `stop_ns`, counts what was stamped in the window.
 ReaderReport RunReader(const std::vector<int>& fds, int threads, int message_bytes, int ack_bytes,
                        int64_t window_start_ns, int64_t stop_ns) {
@@ -246,8 +243,8 @@ ReaderReport RunReader(const std::vector<int>& fds, int threads, int message_byt
   rep.min_per_connection = conns.empty() ? 0 : conns[0].in_window;
   for (const Conn& c : conns)
     rep.min_per_connection = std::min(rep.min_per_connection, c.in_window);
-  rep.p50_us = At(&lat, 0.50);
-  rep.p99_us = At(&lat, 0.99);
+  rep.p50_us = Quantile(&lat, 0.50);
+  rep.p99_us = Quantile(&lat, 0.99);
   rep.max_us = lat.empty() ? NAN : *std::max_element(lat.begin(), lat.end());
   // Per message over the connections that got it: the first receipt, and
   // the spread to the last.
@@ -264,18 +261,11 @@ ReaderReport RunReader(const std::vector<int>& fds, int threads, int message_byt
     spread.push_back(hi - lo);
     i = j;
   }
-  rep.first_p50_us = At(&first, 0.50);
-  rep.first_p99_us = At(&first, 0.99);
-  rep.spread_p50_us = At(&spread, 0.50);
-  rep.spread_p99_us = At(&spread, 0.99);
+  rep.first_p50_us = Quantile(&first, 0.50);
+  rep.first_p99_us = Quantile(&first, 0.99);
+  rep.spread_p50_us = Quantile(&spread, 0.50);
+  rep.spread_p99_us = Quantile(&spread, 0.99);
   return rep;
-}
-
-std::string Num(double x) {
-  if (!std::isfinite(x)) return "null";
-  char buf[64];
-  std::snprintf(buf, sizeof(buf), "%.6g", x);
-  return buf;
 }
 
 }  // namespace
@@ -488,22 +478,24 @@ int main(int argc, char** argv) {
   if (!json_path.empty()) {
     const std::string json =
         "{\"connections\": " + std::to_string(n) + ", \"transport\": \"" + transport +
-        "\", \"rate_hz\": " + Num(rate_hz) +
+        "\", \"rate_hz\": " + JsonNumber(rate_hz) +
         ", \"message_bytes\": " + std::to_string(message_bytes) +
         ", \"ack_bytes\": " + std::to_string(ack_bytes) +
         ", \"writer_threads\": " + std::to_string(writer_threads) +
         ", \"reader_threads\": " + std::to_string(reader_threads) +
-        ", \"duration_s\": " + Num(window_s) + ", \"receipts\": " + std::to_string(rep.messages) +
-        ", \"min_rate_hz\": " + Num(min_rate) +
-        ", \"latency_ms\": {\"p50\": " + Num(rep.p50_us / 1e3) +
-        ", \"p99\": " + Num(rep.p99_us / 1e3) + ", \"max\": " + Num(rep.max_us / 1e3) + "}" +
-        ", \"first_receipt_ms\": {\"p50\": " + Num(rep.first_p50_us / 1e3) +
-        ", \"p99\": " + Num(rep.first_p99_us / 1e3) + "}" +
-        ", \"spread_ms\": {\"p50\": " + Num(rep.spread_p50_us / 1e3) +
-        ", \"p99\": " + Num(rep.spread_p99_us / 1e3) + "}" +
+        ", \"duration_s\": " + JsonNumber(window_s) +
+        ", \"receipts\": " + std::to_string(rep.messages) +
+        ", \"min_rate_hz\": " + JsonNumber(min_rate) +
+        ", \"latency_ms\": {\"p50\": " + JsonNumber(rep.p50_us / 1e3) +
+        ", \"p99\": " + JsonNumber(rep.p99_us / 1e3) +
+        ", \"max\": " + JsonNumber(rep.max_us / 1e3) + "}" +
+        ", \"first_receipt_ms\": {\"p50\": " + JsonNumber(rep.first_p50_us / 1e3) +
+        ", \"p99\": " + JsonNumber(rep.first_p99_us / 1e3) + "}" +
+        ", \"spread_ms\": {\"p50\": " + JsonNumber(rep.spread_p50_us / 1e3) +
+        ", \"p99\": " + JsonNumber(rep.spread_p99_us / 1e3) + "}" +
         ", \"skipped_sends\": " + std::to_string(window_skips.load()) +
-        ", \"writer_cpu_percent\": " + Num(writer_cpu) +
-        ", \"reader_cpu_percent\": " + Num(reader_cpu) + "}\n";
+        ", \"writer_cpu_percent\": " + JsonNumber(writer_cpu) +
+        ", \"reader_cpu_percent\": " + JsonNumber(reader_cpu) + "}\n";
     if (json_path == "-") {
       std::fputs(json.c_str(), stdout);
     } else {
