@@ -115,9 +115,8 @@ def run_floor(args, name, duration_s, scale):
 
 def print_floor(r, name, floor):
     if floor is not None:
-        cpu = floor["writer_cpu_percent"] + floor["reader_cpu_percent"]
-        print(f"round {r + 1} {name:12s} socket floor p99 {fmt(floor['latency_ms']['p99'])} ms, "
-              f"CPU {fmt(cpu, 1)} %", flush=True)
+        print(f"round {r + 1} {name:12s} socket floor p99 [ms] (CPU [%]) {floor_cell(floor)}",
+              flush=True)
 
 
 def judge(run, target_ms):
