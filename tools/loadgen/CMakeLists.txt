@@ -97,3 +97,12 @@ if(TARGET tetherd)
     set_tests_properties(tether_load_targets_smoke PROPERTIES LABELS load TIMEOUT 90)
   endif()
 endif()
+
+# tools/loadgen/cpu_per_pose.py, which relates the load runs' p99 to the CPU
+# one pose costs: its arithmetic and its choice of runs, on made-up results.
+find_program(TETHER_PYTHON3 python3 PATHS /usr/bin NO_DEFAULT_PATH)
+if(TETHER_PYTHON3)
+  add_test(NAME tether_cpu_per_pose
+    COMMAND ${TETHER_PYTHON3} ${CMAKE_CURRENT_LIST_DIR}/cpu_per_pose_test.py)
+  set_tests_properties(tether_cpu_per_pose PROPERTIES LABELS load TIMEOUT 30)
+endif()
