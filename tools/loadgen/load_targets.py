@@ -25,8 +25,11 @@ the machine allowed in those minutes.
 
 It judges the runs against the targets: p99 measurement_time -> receipt <= 2 ms
 (100 readers) or <= 20 ms (1000), no gaps, and for each stalled pair (same
-window) a p99 change under 20 % and server RSS growth under 50 MB. The table
-it prints (and writes with --markdown) is what docs/performance.md records.
+window) a p99 change under 20 % and server RSS growth under 50 MB. With each
+run it shows both processes' CPU per pose (server plus readers, in ms): the
+work the machine's cores share out for one pose, which the 100-reader p99
+tracks. The table it prints (and writes with --markdown) is what
+docs/performance.md records.
 Exit status 0 when every run completed (whatever the verdicts), 1 otherwise.
 """
 
@@ -127,6 +130,17 @@ def judge(run, target_ms):
     return ok
 
 
+def cpu_per_pose_ms(run):
+    """Both processes' CPU per pose [ms]: server plus load generator, over the
+    poses each reader got. On one machine the readers share the server's cores,
+    so a pose's fan-out is done when that much work is; 'The p99 is the cores'
+    work per pose' in docs/performance.md compares the two."""
+    rate = run["rate_hz"]["mean"]
+    if not rate or run["server"]["cpu_pct_mean"] is None:
+        return None
+    return (run["server"]["cpu_pct_mean"] + run["loadgen_cpu_pct_mean"]) / 100.0 * 1000.0 / rate
+
+
 def fmt(x, digits=3):
     return "-" if x is None else f"{x:.{digits}f}"
 
@@ -209,9 +223,9 @@ def main():
     lines = [
         "| round | run | UTC | window [s] | readers (+stalled) | rate min [Hz] | gaps | "
         "meas. -> receipt p50 / p99 / max [ms] | publish -> receipt p99 [ms] | "
-        "server CPU [%] | server RSS growth [MB] | wake-up two CPUs [us] | "
-        "socket floor p99 [ms] (CPU [%]) | verdict |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "server CPU [%] | CPU per pose, server + readers [ms] | server RSS growth [MB] | "
+        "wake-up two CPUs [us] | socket floor p99 [ms] (CPU [%]) | verdict |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     by_round = {}
     for run in runs:
@@ -244,12 +258,23 @@ def main():
             f" | {fmt(run['rate_hz']['min'], 2)} | {run['gaps']} | "
             f"{fmt(lm['p50'])} / {fmt(lm['p99'])} / {fmt(lm['max'])} | "
             f"{fmt(run['latency_publish_ms']['p99'])} | {fmt(srv['cpu_pct_mean'], 1)} | "
-            f"{fmt(growth, 1)} | {fmt(run['wake_round_trip_us']['two_cpus'], 1)} | "
+            f"{fmt(cpu_per_pose_ms(run), 2)} | {fmt(growth, 1)} | "
+            f"{fmt(run['wake_round_trip_us']['two_cpus'], 1)} | "
             f"{floor_cell(run.get('socket_floor'))} | {verdict} |")
     lines.append("")
+    cpus = len(os.sched_getaffinity(0))
     for name in names:
         if name in met:
-            lines.append(f"* {name}: met in {sum(met[name])} of {len(met[name])} runs")
+            line = f"* {name}: met in {sum(met[name])} of {len(met[name])} runs"
+            # How the p99 compares with the time the machine's cores need for
+            # one pose's work (about 1 for 100 readers on their own connections).
+            ratios = [r["latency_measurement_ms"]["p99"] / (cpu_per_pose_ms(r) / cpus)
+                      for r in runs if r["name"] == name and cpu_per_pose_ms(r)
+                      and r["latency_measurement_ms"]["p99"] is not None]
+            if ratios:
+                line += (f"; p99 / (CPU per pose / {cpus} CPUs) "
+                         f"{fmt(min(ratios), 2)}-{fmt(max(ratios), 2)}")
+            lines.append(line)
     table = "\n".join(lines) + "\n"
     print()
     print(table, end="")
