@@ -38,7 +38,7 @@ absl::StatusOr<Gaussian2> Fuse(absl::Span<const Gaussian2> estimates) {
     information += llt.solve(Eigen::Matrix2d::Identity());
     information_mean += llt.solve(e.mean);
   }
-  information = 0.5 * (information + information.transpose());
+  information = SymmetricPart(information);
   const Eigen::LLT<Eigen::Matrix2d> llt(information);
   if (llt.info() != Eigen::Success) {
     return absl::InvalidArgumentError("fused information matrix is not positive definite");
@@ -120,7 +120,7 @@ absl::StatusOr<Gaussian2> FuseRanges(const Gaussian2& prior,
     }
     const Eigen::MatrixXd Rinv_H = r_llt.solve(H);
     information = prior_information + H.transpose() * Rinv_H;
-    information = 0.5 * (information + information.transpose());
+    information = SymmetricPart(information);
     // Normal equations of the linearised cost about p.
     const Eigen::Vector2d gradient =
         prior_information * (prior.mean - p) + Rinv_H.transpose() * residual;

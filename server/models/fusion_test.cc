@@ -67,7 +67,7 @@ TEST(FuseTest, FusedIsNoLargerThanEachInputAndPsd) {
       g.mean << 5 * u(rng), 5 * u(rng);
       g.cov = R * Eigen::Vector2d(std::exp(logvar(rng)), std::exp(logvar(rng))).asDiagonal() *
               R.transpose();
-      g.cov = 0.5 * (g.cov + g.cov.transpose());
+      g.cov = SymmetricPart(g.cov);
       inputs.push_back(g);
     }
     auto fused = Fuse(inputs);

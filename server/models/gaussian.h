@@ -28,6 +28,17 @@ double ChiSquare2Quantile(double probability);
 // Ellipse of `cov` at `probability` (default 95 %). Requires a finite symmetric PSD cov.
 Ellipse ConfidenceEllipse(const Eigen::Matrix2d& cov, double probability = 0.95);
 
+// The symmetric part of a square matrix, (m + m^T) / 2, as a new matrix, so
+// that `P = SymmetricPart(P)` is exactly symmetric. Written in place as
+// `P = 0.5 * (P + P.transpose())`, Eigen evaluates coefficient by coefficient
+// into P and reads P(j, i) after it has overwritten it: the result stays
+// asymmetric (decisions/0026).
+template <typename Derived>
+typename Derived::PlainObject SymmetricPart(const Eigen::MatrixBase<Derived>& m) {
+  typename Derived::PlainObject out = 0.5 * (m + m.transpose());
+  return out;
+}
+
 // OK when `cov` is finite, symmetric (to a relative tolerance) and positive
 // semi-definite (strictly positive definite when `require_pd`); an error naming `what` otherwise.
 absl::Status ValidateCovariance(const Eigen::Matrix2d& cov, bool require_pd,

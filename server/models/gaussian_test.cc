@@ -140,5 +140,24 @@ TEST(ValidateCovarianceTest, RejectsWithMessageNamingTheInput) {
   EXPECT_FALSE(ValidateCovariance(inf, false).ok());
 }
 
+TEST(SymmetricPartTest, InPlaceIsExactlySymmetric) {
+  // In place, as the filters use it: `P = 0.5 * (P + P.transpose())` would
+  // leave P(0, 1) = 2.75 and P(1, 0) = 3.5 here (Eigen aliasing).
+  Eigen::Matrix4d P;
+  P << 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16;
+  const Eigen::Matrix4d expected = (P + P.transpose()) / 2;
+  P = SymmetricPart(P);
+  EXPECT_EQ(P, expected);
+  EXPECT_EQ(P, P.transpose());
+  Eigen::Matrix2d A;
+  A << 1, 2, 3, 4;
+  A = SymmetricPart(A);
+  EXPECT_EQ(A(0, 1), 2.5);
+  EXPECT_EQ(A(1, 0), 2.5);
+  Eigen::MatrixXd D = Eigen::MatrixXd::Random(6, 6);
+  D = SymmetricPart(D);
+  EXPECT_EQ(D, D.transpose());
+}
+
 }  // namespace
 }  // namespace tether::models

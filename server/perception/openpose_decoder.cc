@@ -5,6 +5,7 @@
 #include <tuple>
 
 #include "opencv2/imgproc.hpp"
+#include "server/models/gaussian.h"
 
 namespace tether::perception {
 namespace {
@@ -141,7 +142,7 @@ std::vector<HeatmapCluster> ClusterHeatmap(const cv::Mat& heatmap, float thresho
       HeatmapCluster c;
       c.mean = m1[i] / w_sum[i];
       c.cov = m2[i] / w_sum[i] - c.mean * c.mean.transpose();
-      c.cov = 0.5 * (c.cov + c.cov.transpose()) + kPixelVariance * Eigen::Matrix2d::Identity();
+      c.cov = models::SymmetricPart(c.cov) + kPixelVariance * Eigen::Matrix2d::Identity();
       c.peak = peak_value[i];
       c.mass = w_sum[i];
       c.pixels = count[i];

@@ -4,6 +4,7 @@
 
 #include "Eigen/Cholesky"
 #include "absl/strings/str_cat.h"
+#include "server/models/gaussian.h"
 
 namespace tether::tracking {
 
@@ -36,7 +37,7 @@ void CvFilter::Predict(double dt_s, double accel_psd) {
   P_.topRightCorner<2, 2>() = B_new;
   P_.bottomLeftCorner<2, 2>() = B_new.transpose();
   P_ += Q;
-  P_ = 0.5 * (P_ + P_.transpose());
+  P_ = models::SymmetricPart(P_);
   PredictBiases(F, dt_s);
 }
 
@@ -46,7 +47,7 @@ void CvFilter::PredictStanding(double dt_s, double position_psd) {
   const Eigen::Matrix2d pp = P_.topLeftCorner<2, 2>();
   P_.setZero();
   P_.topLeftCorner<2, 2>() = pp + position_psd * dt_s * Eigen::Matrix2d::Identity();
-  P_ = 0.5 * (P_ + P_.transpose());
+  P_ = models::SymmetricPart(P_);
   Matrix4 F = Matrix4::Zero();
   F(0, 0) = F(1, 1) = 1.0;
   PredictBiases(F, dt_s);
@@ -163,7 +164,7 @@ absl::StatusOr<UpdateResult> CvFilter::UpdateMotion(const Eigen::Matrix<double, 
   x_ += K * innovation;
   const Matrix4 I_KH = Matrix4::Identity() - K * H;
   P_ = I_KH * P_ * I_KH.transpose() + K * R * K.transpose();
-  P_ = 0.5 * (P_ + P_.transpose());
+  P_ = models::SymmetricPart(P_);
   result.applied = true;
   return result;
 }

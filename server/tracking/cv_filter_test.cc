@@ -11,7 +11,8 @@ namespace tether::tracking {
 namespace {
 
 void ExpectSymmetricPsd(const Matrix4& P) {
-  EXPECT_LT((P - P.transpose()).cwiseAbs().maxCoeff(), 1e-12);
+  // Exactly: every update ends with models::SymmetricPart.
+  EXPECT_EQ(P, P.transpose());
   Eigen::SelfAdjointEigenSolver<Matrix4> es(P);
   EXPECT_GE(es.eigenvalues().minCoeff(), -1e-12);
 }
@@ -345,7 +346,7 @@ TEST(CvFilterTest, RangeBiasStatesAreConsistentWhereIndependentRangesAreNot) {
       const Matrix8 P = with_state.augmented_P();
       Eigen::SelfAdjointEigenSolver<Matrix8> es(P);
       ASSERT_GE(es.eigenvalues().minCoeff(), -1e-12);
-      ASSERT_LT((P - P.transpose()).cwiseAbs().maxCoeff(), 1e-12);
+      ASSERT_EQ(P, P.transpose());
       if (k > 100) {
         Eigen::Matrix<double, 6, 1> e;
         e << truth - with_state.x(), bias(0) - with_state.range_bias(0),

@@ -4,6 +4,8 @@
 #include <cmath>
 #include <limits>
 
+#include "server/models/gaussian.h"
+
 namespace tether::tracking {
 namespace {
 
@@ -343,10 +345,10 @@ ImmFilter ImmFilter::Reflected(const Eigen::Vector2d& point, const Eigen::Vector
 
 void ImmFilter::Combine() {
   MomentMatch(filters_, mu_, &x_, &P_);
-  P_ = 0.5 * (P_ + P_.transpose());
+  P_ = models::SymmetricPart(P_);
   if (active_biases() == 0) return;
   MomentMatch(filters_, mu_, &augmented_x_, &augmented_P_);
-  augmented_P_ = 0.5 * (augmented_P_ + augmented_P_.transpose());
+  augmented_P_ = models::SymmetricPart(augmented_P_);
 }
 
 }  // namespace tether::tracking

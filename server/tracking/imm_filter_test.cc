@@ -13,7 +13,8 @@ namespace {
 const std::vector<MotionMode> kTwoModes = {{0.1, 4.0}, {2.0, 1.5}};
 
 void ExpectSymmetricPsd(const Matrix4& P) {
-  EXPECT_LT((P - P.transpose()).norm(), 1e-12);
+  // Exactly: Combine ends with models::SymmetricPart.
+  EXPECT_EQ(P, P.transpose());
   Eigen::SelfAdjointEigenSolver<Matrix4> eig(P);
   EXPECT_GE(eig.eigenvalues().minCoeff(), -1e-12);
 }
