@@ -9,3 +9,6 @@ tether_test(NAME engine_test SRCS ordered_queue_test.cc pipeline_test.cc engine_
 # Clock jumps (docs/reliability.md): measurements stamped by a clock that steps
 # forward and back, through the tracker.
 tether_test(NAME clock_jump_test SRCS clock_jump_test.cc DEPS tether_engine)
+# Recordings with hostile values (docs/reliability.md): mutated simulator
+# records through the engine, either estimator.
+tether_test(NAME hostile_replay_test SRCS hostile_replay_test.cc DEPS tether_engine)

@@ -287,6 +287,13 @@ void Engine::Run() {
     absl::Time until = options_.speed > 0
                            ? source_start_ + (clock_->Now() - wall_start_) * options_.speed
                            : source_now_ + kFastStep;
+    if (options_.speed <= 0 && queue_.size() == 0) {
+      // As fast as possible with nothing pending: skip to the source's next
+      // event, so that a pause in a recording costs one loop, not one per
+      // 100 ms of it.
+      const std::optional<absl::Time> next = more ? source_->NextAvailableTime() : std::nullopt;
+      if (next && *next > until && *next != absl::InfiniteFuture()) until = *next;
+    }
     if (until < source_now_) until = source_now_;
 
     events.clear();

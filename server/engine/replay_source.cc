@@ -4,6 +4,7 @@
 #include <vector>
 
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
 #include "server/engine/source.h"
 #include "server/protoconv/protoconv.h"
 #include "server/recording/recording.h"
@@ -22,6 +23,11 @@ class ReplaySource final : public SourceInterface {
   bool in_dispatch_order() const override { return true; }
   absl::Duration max_latency() const override { return absl::ZeroDuration(); }
 
+  std::optional<absl::Time> NextAvailableTime() const override {
+    if (next_ >= events_.size()) return std::nullopt;
+    return events_[next_].available_time;
+  }
+
   bool Poll(absl::Time until, std::vector<SourceEvent>* out) override {
     while (next_ < events_.size() && events_[next_].available_time <= until) {
       out->push_back(events_[next_++]);
@@ -35,6 +41,40 @@ class ReplaySource final : public SourceInterface {
   std::vector<SourceEvent> events_;
   size_t next_ = 0;
 };
+
+// The times a recording may hold: a sensor's clock may be unset (1970 plus
+// its uptime) but nothing is stamped centuries ahead. Outside this range the
+// engine's arithmetic on durations (prediction, rates) would overflow or take
+// forever to reach the record, so such a record is refused, by index.
+const absl::Time kEarliestRecordTime = absl::UnixEpoch();
+const absl::Time kLatestRecordTime = absl::FromCivil(absl::CivilSecond(2200, 1, 1), absl::UTCTimeZone());
+
+absl::Status CheckTimestamp(const google::protobuf::Timestamp& t, const char* field) {
+  if (t.nanos() < 0 || t.nanos() > 999999999) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(field, ".nanos: ", t.nanos(), " is outside [0, 999999999]"));
+  }
+  const absl::Time time = protoconv::FromProto(t);
+  if (time < kEarliestRecordTime || time >= kLatestRecordTime) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "%s: %d s after 1970 (%s) is outside 1970-01-01 to 2200-01-01", field, t.seconds(),
+        absl::FormatTime("%Y-%m-%dT%H:%M:%SZ", time, absl::UTCTimeZone())));
+  }
+  return absl::OkStatus();
+}
+
+absl::Status CheckTimes(const v1::LogRecord& r) {
+  if (absl::Status s = CheckTimestamp(r.time(), "time"); !s.ok()) return s;
+  if (r.has_arrival_time()) {
+    if (absl::Status s = CheckTimestamp(r.arrival_time(), "arrival_time"); !s.ok()) return s;
+  }
+  if (r.has_header()) {
+    if (absl::Status s = CheckTimestamp(r.header().start_time(), "header.start_time"); !s.ok()) {
+      return s;
+    }
+  }
+  return absl::OkStatus();
+}
 
 }  // namespace
 
@@ -52,6 +92,10 @@ absl::StatusOr<std::unique_ptr<SourceInterface>> MakeReplaySource(
   absl::Time last = absl::InfinitePast();
   for (size_t i = 0; i < records.size(); ++i) {
     const v1::LogRecord& r = records[i];
+    if (absl::Status times = CheckTimes(r); !times.ok()) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(path, ": record ", i, ": ", times.message()));
+    }
     const absl::Time time = protoconv::FromProto(r.time());
     const absl::Time arrival =
         r.has_arrival_time() ? protoconv::FromProto(r.arrival_time()) : time;
