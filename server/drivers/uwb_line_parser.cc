@@ -8,6 +8,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_split.h"
 #include "absl/strings/string_view.h"
+#include "server/models/uwb.h"
 
 namespace tether::drivers {
 
@@ -49,8 +50,7 @@ void LineFramer::Reset() {
 
 namespace {
 
-// Longest range a board reports; anything beyond is a corrupted number.
-constexpr double kMaxRangeM = 1000.0;
+using models::kMaxUwbRangeM;
 
 absl::Status FieldError(uint64_t offset, size_t field, absl::string_view name,
                         absl::string_view why) {
@@ -85,9 +85,9 @@ absl::StatusOr<double> Range(const std::vector<absl::string_view>& fields, size_
                              absl::string_view name, uint64_t offset) {
   auto v = Number(fields, field, name, offset);
   if (!v.ok()) return v;
-  if (*v < 0.0 || *v > kMaxRangeM) {
+  if (*v < 0.0 || *v > kMaxUwbRangeM) {
     return FieldError(offset, field, name,
-                      absl::StrCat("must be in [0, ", kMaxRangeM, "] m, got ", *v));
+                      absl::StrCat("must be in [0, ", kMaxUwbRangeM, "] m, got ", *v));
   }
   return v;
 }

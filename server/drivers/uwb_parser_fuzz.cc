@@ -6,6 +6,7 @@
 #include <vector>
 
 #include "server/drivers/uwb_line_parser.h"
+#include "server/models/uwb.h"
 
 namespace tether::drivers {
 namespace {
@@ -17,7 +18,7 @@ void Check(bool ok) {
 void CheckCycle(const absl::StatusOr<ParsedLine>& line) {
   if (!line.ok() || line->kind != LineKind::kCycle) return;
   for (const ParsedRange& r : line->cycle.ranges) {
-    Check(std::isfinite(r.range_m) && r.range_m >= 0.0 && r.range_m <= 1000.0);
+    Check(std::isfinite(r.range_m) && r.range_m >= 0.0 && r.range_m <= models::kMaxUwbRangeM);
     if (r.first_path_power_dbm) Check(std::isfinite(*r.first_path_power_dbm));
     if (r.rx_power_dbm) Check(std::isfinite(*r.rx_power_dbm));
   }

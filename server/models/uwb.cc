@@ -69,14 +69,16 @@ double QuarticBlend(double a, double b) {
   return hi * std::sqrt(std::sqrt(1.0 + ratio * ratio * ratio * ratio));
 }
 
-Eigen::Matrix2d Symmetrised(const Eigen::Matrix2d& m) { return 0.5 * (m + m.transpose()); }
-
 absl::Status CheckRange(double range_m, const char* what) {
   if (!std::isfinite(range_m)) {
     return absl::InvalidArgumentError(absl::StrCat(what, " is not finite: ", range_m));
   }
   if (range_m < 0.0) {
     return absl::InvalidArgumentError(absl::StrCat(what, " is negative: ", range_m, " m"));
+  }
+  if (range_m > kMaxUwbRangeM) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(what, " is beyond ", kMaxUwbRangeM, " m: ", range_m, " m"));
   }
   return absl::OkStatus();
 }
@@ -125,7 +127,7 @@ void AddRangeCircleCurvature(const Eigen::Vector2d& m, Gaussian2* fix) {
   const double bend = r * r *
                       (1.5 - 2.0 * std::exp(-0.5 * var_theta) + 0.5 * std::exp(-2.0 * var_theta));
   if (!(bend > 0.0)) return;  // rounding at tiny var_theta
-  fix->cov = Symmetrised(fix->cov + bend * u_r * u_r.transpose());
+  fix->cov = SymmetricPart(fix->cov + bend * u_r * u_r.transpose());
 }
 
 }  // namespace
@@ -329,9 +331,9 @@ absl::StatusOr<TwoAnchorFix> SolveTwoAnchors(const UwbConfig& config, double d1_
 
   TwoAnchorFix fix;
   fix.front.mean = m + b.s * e + t * n;
-  fix.front.cov = Symmetrised(R_RB_front * C_st * R_RB_front.transpose());
+  fix.front.cov = SymmetricPart(R_RB_front * C_st * R_RB_front.transpose());
   fix.back.mean = m + b.s * e - t * n;
-  fix.back.cov = Symmetrised(R_RB_back * C_st * R_RB_back.transpose());
+  fix.back.cov = SymmetricPart(R_RB_back * C_st * R_RB_back.transpose());
   fix.near_baseline = t < 2.0 * t_f;
   if (config.range_circle_curvature) {
     AddRangeCircleCurvature(m, &fix.front);
@@ -488,7 +490,7 @@ absl::StatusOr<Gaussian2> SolveMultiAnchor(const std::vector<UwbAnchor>& anchors
   }
   Gaussian2 out;
   out.mean = p;
-  out.cov = Symmetrised(ldlt.solve(Eigen::Matrix2d::Identity()));
+  out.cov = SymmetricPart(ldlt.solve(Eigen::Matrix2d::Identity()));
   if (!out.mean.allFinite() || !out.cov.allFinite()) {
     return absl::InternalError("multi-anchor fix is not finite");
   }

@@ -106,6 +106,11 @@ struct UwbConfig {
   static UwbConfig PaperDefault(double d3_m = 0.6);
 };
 
+// Longest range a board reports (DW1000 boards reach a few hundred metres);
+// anything beyond is a corrupted number. The serial parsers and the model
+// both refuse it.
+inline constexpr double kMaxUwbRangeM = 1000.0;
+
 // One measured range to one anchor.
 struct UwbRange {
   double range_m = 0.0;

@@ -620,8 +620,8 @@ TEST(CorrectRangeTest, InvalidRangesAreErrors) {
   UwbAnchor anchor;
   anchor.id = "master";
   ObstructionRule rule;
-  for (double bad :
-       {-0.1, std::numeric_limits<double>::quiet_NaN(), std::numeric_limits<double>::infinity()}) {
+  for (double bad : {-0.1, std::numeric_limits<double>::quiet_NaN(),
+                     std::numeric_limits<double>::infinity(), kMaxUwbRangeM + 0.001, 1e12}) {
     UwbRange range;
     range.range_m = bad;
     auto corrected = CorrectRange(anchor, rule, range);
@@ -629,6 +629,13 @@ TEST(CorrectRangeTest, InvalidRangesAreErrors) {
     EXPECT_EQ(corrected.status().code(), absl::StatusCode::kInvalidArgument);
     EXPECT_THAT(corrected.status().message(), HasSubstr("master"));
   }
+  // Beyond what a board reports: the same bound as the serial parsers'.
+  UwbRange far;
+  far.range_m = 1e12;
+  EXPECT_THAT(CorrectRange(anchor, rule, far).status().message(),
+              HasSubstr("UWB range is beyond 1000 m: 1e+12 m"));
+  far.range_m = kMaxUwbRangeM;
+  EXPECT_TRUE(CorrectRange(anchor, rule, far).ok());
 }
 
 // ---------------------------------------------------------------- obstruction
