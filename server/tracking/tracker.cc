@@ -302,6 +302,11 @@ TrackerOutput Tracker::Apply(const Measurement& m, bool emit, bool revise) {
   TrackerOutput out;
   const absl::Time t = CaptureTime(m);
   state_.newest = t;
+  // A track unseen past its limit is gone before this measurement can revive
+  // it: predicted over a long gap (a stalled sensor, a step of its clock) its
+  // covariance is so wide that any fix would pass the gate, and updating
+  // from it breaks down numerically (decisions/0026).
+  if (!std::holds_alternative<Odometry>(m)) ExpireUnseen(t, &out.track_changes);
   PredictAll(t);
   if (const auto* d = std::get_if<PersonDetections>(&m)) {
     ApplyCamera(*d, &out.track_changes);
@@ -771,14 +776,18 @@ void Tracker::SyncRangeBiases(const std::vector<models::CorrectedRange>& correct
   }
 }
 
-void Tracker::Lifecycle(absl::Time t, std::vector<TrackEstimate>* changes) {
+absl::Duration Tracker::Unseen(const Track& track, absl::Time t) {
+  std::optional<absl::Time> last = track.last_camera;
+  if (track.last_uwb && (!last || *track.last_uwb > *last)) last = track.last_uwb;
+  return last ? t - *last : absl::InfiniteDuration();
+}
+
+void Tracker::ExpireUnseen(absl::Time t, std::vector<TrackEstimate>* changes) {
   const RobotPose pose = PoseAt(t);
   for (auto it = state_.tracks.begin(); it != state_.tracks.end();) {
-    Track& track = it->second;
+    const Track& track = it->second;
     const bool is_operator = it->first == state_.operator_track;
-    std::optional<absl::Time> last = track.last_camera;
-    if (track.last_uwb && (!last || *track.last_uwb > *last)) last = track.last_uwb;
-    const absl::Duration unseen = last ? t - *last : absl::InfiniteDuration();
+    const absl::Duration unseen = Unseen(track, t);
     const bool tentative_expired =
         track.status == TrackEstimate::Status::kTentative && unseen > kTentativeTimeout;
     const absl::Duration limit = is_operator ? config_.tracking.lost_after
@@ -791,11 +800,19 @@ void Tracker::Lifecycle(absl::Time t, std::vector<TrackEstimate>* changes) {
       it = state_.tracks.erase(it);
       continue;
     }
-    if (track.status == TrackEstimate::Status::kConfirmed && unseen > config_.tracking.coast_after) {
+    ++it;
+  }
+}
+
+void Tracker::Lifecycle(absl::Time t, std::vector<TrackEstimate>* changes) {
+  ExpireUnseen(t, changes);
+  const RobotPose pose = PoseAt(t);
+  for (auto& [id, track] : state_.tracks) {
+    if (track.status == TrackEstimate::Status::kConfirmed &&
+        Unseen(track, t) > config_.tracking.coast_after) {
       track.status = TrackEstimate::Status::kCoasting;
       changes->push_back(ToEstimate(track, pose));
     }
-    ++it;
   }
 }
 

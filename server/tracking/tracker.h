@@ -166,6 +166,13 @@ class Tracker {
   bool UwbFresh(absl::Time t) const;
   // The camera saw `track` within TrackingConfig::camera_fresh of t.
   bool CameraFresh(const Track& track, absl::Time t) const;
+  // How long ago either sensor last updated the track.
+  static absl::Duration Unseen(const Track& track, absl::Time t);
+  // Deletes (and announces) the tracks unseen for longer than their limit at
+  // t: tentative ones after kTentativeTimeout, the operator's after
+  // lost_after, the others after delete_after.
+  void ExpireUnseen(absl::Time t, std::vector<TrackEstimate>* changes);
+  // ExpireUnseen, then confirmed tracks unseen for coast_after coast.
   void Lifecycle(absl::Time t, std::vector<TrackEstimate>* changes);
   void UpdateFollower(absl::Time t);
   TargetEstimate MakeTarget(absl::Time t, bool revision = false);

@@ -581,6 +581,43 @@ TEST(TrackerIdleTest, SilentSensorsCoastThenLoseTheTargetAndMeasurementsResume) 
   EXPECT_NE(resumed->state, TargetState::kCoasting);
 }
 
+// A UWB cycle a day after the last measurement: the tracks are past their
+// limits and deleted before it is applied, rather than predicted over the
+// day (to a covariance that passes any gate) and updated from that.
+TEST(TrackerTest, ATrackPastItsLimitIsDeletedBeforeAMeasurementCanReviveIt) {
+  auto c = ScenarioConfig("default", 5);
+  SimRun run = Simulate(c);
+  Tracker tracker(c);
+  SetSimTarget(&tracker, *run.sim);
+  std::optional<UwbRanging> last_uwb;
+  for (const auto& m : ByCaptureTime(run)) {
+    tracker.Process(m);
+    if (const auto* u = std::get_if<UwbRanging>(&m)) last_uwb = *u;
+  }
+  ASSERT_TRUE(last_uwb);
+  const std::vector<TrackEstimate> before = tracker.Tracks();
+  ASSERT_FALSE(before.empty());
+
+  UwbRanging later = *last_uwb;
+  later.capture_time += absl::Hours(24);
+  const TrackerOutput out = tracker.Process(later);
+  for (const TrackEstimate& old : before) {
+    const bool announced = std::any_of(out.track_changes.begin(), out.track_changes.end(),
+                                       [&](const TrackEstimate& e) {
+                                         return e.id == old.id &&
+                                                e.status == TrackEstimate::Status::kDeleted;
+                                       });
+    EXPECT_TRUE(announced) << "track " << old.id << " was not deleted";
+    for (const TrackEstimate& now : tracker.Tracks()) EXPECT_NE(now.id, old.id);
+  }
+  // What the cycle started, if anything, is a fresh track from the ranges.
+  for (const TrackEstimate& now : tracker.Tracks()) {
+    EXPECT_LT(now.position.cov.trace(), 100.0) << "track " << now.id;
+    ExpectSymmetricPsd(now.position.cov);
+  }
+  if (out.target && out.target->position) ExpectSymmetricPsd(out.target->position->cov);
+}
+
 TEST(TrackerIdleTest, SettingTheSameTargetAgainKeepsItsTrack) {
   auto c = ScenarioConfig("default", 5);
   SimRun run = Simulate(c);
