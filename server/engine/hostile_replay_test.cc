@@ -23,6 +23,7 @@
 #include "google/protobuf/descriptor.h"
 #include "google/protobuf/message.h"
 #include "google/protobuf/reflection.h"
+#include "google/protobuf/util/message_differencer.h"
 #include "gtest/gtest.h"
 #include "server/engine/engine.h"
 #include "server/recording/recording.h"
@@ -305,34 +306,82 @@ std::vector<v1::LogRecord> Mutate(const std::vector<v1::LogRecord>& base, uint64
   return out;
 }
 
-// Replays `records` through an engine; fails the test, naming `what`, on a
-// broken invariant or when the engine does not finish within 60 s.
-// Returns the number of target estimates published.
-int ReplayAndCheck(const config::TetherConfig& c, const std::vector<v1::LogRecord>& records,
-                   const std::string& what) {
+// What Mutate changed, record by record (the first `max_records`), for a
+// failure's message.
+std::string DescribeDamage(const std::vector<v1::LogRecord>& base,
+                           const std::vector<v1::LogRecord>& damaged, int max_records = 40) {
+  std::string out;
+  int shown = 0;
+  for (size_t i = 0; i < base.size() && shown < max_records; ++i) {
+    std::string diff;
+    google::protobuf::util::MessageDifferencer d;
+    d.ReportDifferencesToString(&diff);
+    if (d.Compare(base[i], damaged[i])) continue;
+    if (diff.size() > 400) diff = diff.substr(0, 400) + "...\n";
+    absl::StrAppend(&out, "  record ", i, ":\n", diff);
+    ++shown;
+  }
+  return out;
+}
+
+struct ReplayOutcome {
+  std::vector<std::string> failures;  // broken invariants, refusals; empty = fine
+  int targets = 0;                    // target estimates published
+};
+
+// Replays `records` through an engine at full speed and checks every output.
+// A replay that does not finish within 60 s aborts the test binary: a hung
+// engine thread cannot be joined.
+ReplayOutcome Replay(const config::TetherConfig& c, const std::vector<v1::LogRecord>& records) {
+  ReplayOutcome out;
   auto source = MakeReplaySource(records, "hostile.tlog");
   // Every time stays in the valid range, so nothing may be refused.
-  EXPECT_TRUE(source.ok()) << what << ": " << source.status();
-  if (!source.ok()) return 0;
+  if (!source.ok()) {
+    out.failures.push_back(absl::StrCat("refused: ", source.status().ToString()));
+    return out;
+  }
   EngineOptions options;
   options.speed = 0;
   auto engine = Engine::Create(c, std::move(*source), options);
-  EXPECT_TRUE(engine.ok()) << what << ": " << engine.status();
-  if (!engine.ok()) return 0;
+  if (!engine.ok()) {
+    out.failures.push_back(absl::StrCat("engine: ", engine.status().ToString()));
+    return out;
+  }
   CheckingObserver observer;
   (*engine)->AddObserver(&observer);
   (*engine)->Start();
   auto done = std::async(std::launch::async, [&] { (*engine)->WaitUntilFinished(); });
   if (done.wait_for(std::chrono::seconds(60)) != std::future_status::ready) {
-    ADD_FAILURE() << what << ": the engine did not finish the replay within 60 s";
-    std::abort();  // a hung engine thread cannot be joined: stop here, seed printed above
+    ADD_FAILURE() << "the engine did not finish the replay within 60 s";
+    std::abort();
   }
   (*engine)->Stop();
-  const std::vector<std::string> failures = observer.failures();
-  EXPECT_TRUE(failures.empty()) << what << ":\n  " << absl::StrJoin(failures, "\n  ");
-  const EngineStatus s = (*engine)->Status();
-  EXPECT_TRUE(s.finished) << what;
-  return observer.targets();
+  out.failures = observer.failures();
+  if (!(*engine)->Status().finished) out.failures.push_back("not finished");
+  out.targets = observer.targets();
+  return out;
+}
+
+// The damaged records that a failure needs: each is restored to the
+// simulator's in turn and stays restored if the replay still fails.
+std::vector<v1::LogRecord> MinimalDamage(const config::TetherConfig& c,
+                                         const std::vector<v1::LogRecord>& base,
+                                         std::vector<v1::LogRecord> damaged) {
+  google::protobuf::util::MessageDifferencer same;
+  for (bool restored = true; restored;) {  // until a pass restores nothing
+    restored = false;
+    for (size_t i = 0; i < base.size(); ++i) {
+      if (same.Compare(base[i], damaged[i])) continue;
+      v1::LogRecord kept = damaged[i];
+      damaged[i] = base[i];
+      if (Replay(c, damaged).failures.empty()) {
+        damaged[i] = std::move(kept);
+      } else {
+        restored = true;
+      }
+    }
+  }
+  return damaged;
 }
 
 // The checks themselves catch what they are for.
@@ -371,7 +420,9 @@ TEST_P(HostileReplayTest, EngineStaysFiniteAndFinishes) {
       SimulatorRecords(c, std::to_string(static_cast<int>(GetParam())));
   ASSERT_GT(base.size(), 300u);
   // The untouched recording: the checks hold and estimates come out.
-  const int unmutated = ReplayAndCheck(c, base, "unmutated");
+  const ReplayOutcome untouched = Replay(c, base);
+  ASSERT_TRUE(untouched.failures.empty()) << absl::StrJoin(untouched.failures, "\n");
+  const int unmutated = untouched.targets;
   EXPECT_GT(unmutated, 150) << "the untouched recording should give estimates";
   std::vector<uint64_t> seeds;
   if (const char* s = std::getenv("TETHER_HOSTILE_SEED"); s != nullptr && *s) {
@@ -388,9 +439,16 @@ TEST_P(HostileReplayTest, EngineStaysFiniteAndFinishes) {
       const std::string what = absl::StrCat("seed ", seed, ", every ", every,
                                             " (TETHER_HOSTILE_SEED=", seed, ")");
       SCOPED_TRACE(what);
-      estimates += ReplayAndCheck(c, Mutate(base, seed, every), what);
+      const std::vector<v1::LogRecord> damaged = Mutate(base, seed, every);
+      const ReplayOutcome outcome = Replay(c, damaged);
+      estimates += outcome.targets;
       ++replays;
-      if (HasFailure()) return;
+      if (!outcome.failures.empty()) {
+        ADD_FAILURE() << what << ":\n  " << absl::StrJoin(outcome.failures, "\n  ")
+                      << "\nthe damage it needs, as differences from the simulator's records:\n"
+                      << DescribeDamage(base, MinimalDamage(c, base, damaged));
+        return;
+      }
     }
   }
   // The damaged recordings still drive the engine: most of their records are fine.
